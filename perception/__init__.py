@@ -1,0 +1,1 @@
+"""Perception: ERFNet, inference, metrics, the fused field map, training."""

@@ -1,0 +1,1 @@
+"""Pure planning: coverage paths, descent plans, the GP decision function, strategies."""

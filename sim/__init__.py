@@ -1,0 +1,1 @@
+"""Simulation side of the mission: field, PyBullet world, camera, vehicle, flight, conductor."""

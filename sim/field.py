@@ -1,0 +1,70 @@
+"""A field: RGB orthomosaic, label raster and ground sampling distance.
+
+Field pixel coordinates are continuous, like image pixels: (u, v) with the centre of pixel
+(col, row) at (col + 0.5, row + 0.5).  The field occupies the world rectangle
+[0, width_m] x [0, height_m] on the ground plane, north up: row 0 is the north edge (y = height_m).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field as dataclass_field
+
+import numpy as np
+
+SOIL, CROP, WEED = 0, 1, 2
+IGNORE = 255
+CLASS_NAMES = {SOIL: "soil", CROP: "crop", WEED: "weed"}
+
+
+@dataclass(frozen=True, eq=False)
+class Field:
+    """An orthomosaic with pixel-aligned labels (0 soil, 1 crop, 2 weed, 255 ignore)."""
+
+    name: str
+    rgb: np.ndarray
+    labels: np.ndarray
+    gsd_m: float
+    classes: dict = dataclass_field(default_factory=lambda: dict(CLASS_NAMES))
+    source: str = ""
+    license: str = ""
+
+    def __post_init__(self) -> None:
+        if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:
+            raise ValueError(f"field {self.name!r}: rgb must be H x W x 3 uint8, got {self.rgb.shape} {self.rgb.dtype}")
+        if self.labels.shape != self.rgb.shape[:2] or self.labels.dtype != np.uint8:
+            raise ValueError(
+                f"field {self.name!r}: labels must be uint8 of the RGB size {self.rgb.shape[:2]}, "
+                f"got {self.labels.shape} {self.labels.dtype}"
+            )
+        if not (self.gsd_m > 0):
+            raise ValueError(f"field {self.name!r}: gsd_m must be > 0 m/px, got {self.gsd_m!r}")
+
+    @property
+    def width_px(self) -> int:
+        return int(self.rgb.shape[1])
+
+    @property
+    def height_px(self) -> int:
+        return int(self.rgb.shape[0])
+
+    @property
+    def width_m(self) -> float:
+        return self.width_px * self.gsd_m
+
+    @property
+    def height_m(self) -> float:
+        return self.height_px * self.gsd_m
+
+    def world_to_pixel_matrix(self) -> np.ndarray:
+        """3x3 affine map from world ground (x, y, 1) to field pixels (u, v, 1)."""
+        s = 1.0 / self.gsd_m
+        return np.array([[s, 0.0, 0.0], [0.0, -s, self.height_px], [0.0, 0.0, 1.0]])
+
+    def pixel_to_world_matrix(self) -> np.ndarray:
+        """3x3 affine map from field pixels (u, v, 1) to world ground (x, y, 1)."""
+        return np.array([[self.gsd_m, 0.0, 0.0], [0.0, -self.gsd_m, self.height_m], [0.0, 0.0, 1.0]])
+
+    def world_to_pixel(self, x: float, y: float) -> tuple[float, float]:
+        return x / self.gsd_m, self.height_px - y / self.gsd_m
+
+    def pixel_to_world(self, u: float, v: float) -> tuple[float, float]:
+        return u * self.gsd_m, (self.height_px - v) * self.gsd_m
