@@ -1,0 +1,62 @@
+"""Mission figures: the flown 3D path with its capture points, and the fused map beside the truth."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from sim.atomic import atomic_path  # noqa: E402
+from sim.video import colourise  # noqa: E402
+
+
+def plot_trajectory(
+    path: str | Path,
+    positions: np.ndarray,
+    captures_xyz: np.ndarray,
+    capture_gsd_cm: np.ndarray,
+    field_size_m: tuple[float, float],
+    title: str,
+) -> None:
+    """3D flown path (telemetry positions, N x 3) with capture points coloured by GSD."""
+    fig = plt.figure(figsize=(9, 6.5), dpi=110)
+    ax = fig.add_subplot(111, projection="3d")
+    if len(positions):
+        ax.plot(positions[:, 0], positions[:, 1], positions[:, 2], color="0.35", lw=0.8, label="flown path")
+    if len(captures_xyz):
+        sc = ax.scatter(
+            captures_xyz[:, 0], captures_xyz[:, 1], captures_xyz[:, 2], c=capture_gsd_cm, cmap="viridis_r",
+            s=18, depthshade=False, label="captures",
+        )
+        fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.08, label="GSD (cm/px)")
+    w, h = field_size_m
+    ax.plot([0, w, w, 0, 0], [0, 0, h, h, 0], [0, 0, 0, 0, 0], color="tab:brown", lw=1.2, label="field")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_zlabel("altitude (m)")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    _save(fig, path)
+
+
+def plot_map(path: str | Path, predicted: np.ndarray, truth: np.ndarray, title: str) -> None:
+    """Fused label map (255 = never observed, grey) beside the ground truth."""
+    aspect = truth.shape[1] / max(truth.shape[0], 1)
+    fig, axes = plt.subplots(1, 2, figsize=(2 * 4.5 * min(aspect, 2.5), 4.8), dpi=110)
+    for ax, labels, name in zip(axes, (predicted, truth), ("fused map", "ground truth")):
+        ax.imshow(colourise(labels), interpolation="nearest")
+        ax.set_title(name)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title)
+    _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: str | Path) -> None:
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png")
+    plt.close(fig)

@@ -1,0 +1,67 @@
+"""Headless H.264 video dumps of a mission (PyAV's bundled libx264; OpenCV's wheels have no H.264 encoder)."""
+from __future__ import annotations
+
+from fractions import Fraction
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sim.atomic import atomic_path
+
+LABEL_COLOURS = np.array(
+    [[120, 84, 60], [40, 190, 40], [230, 40, 40]] + [[0, 0, 0]] * 252 + [[70, 70, 70]], dtype=np.uint8
+)
+"""RGB colour per label: soil brown, crop green, weed red, 255 (unobserved / ignore) grey."""
+
+
+def colourise(labels: np.ndarray) -> np.ndarray:
+    """H x W uint8 labels -> H x W x 3 RGB for display."""
+    return LABEL_COLOURS[labels]
+
+
+class VideoWriter:
+    """Writes RGB frames to an H.264 mp4; the file appears only when close() succeeds."""
+
+    def __init__(self, path: str | Path, size: tuple[int, int], fps: int = 10, crf: int = 23) -> None:
+        import av
+
+        self.path = Path(path)
+        if self.path.suffix.lower() != ".mp4":
+            raise ValueError(f"--video: expected a .mp4 file name, got {str(path)!r}")
+        width, height = size
+        if width % 2 or height % 2:
+            raise ValueError(f"video size must be even for H.264 (yuv420p), got {width} x {height}")
+        self.size = (width, height)
+        self._atomic = atomic_path(self.path)
+        self._tmp = self._atomic.__enter__()
+        self._container = av.open(str(self._tmp), mode="w", format="mp4")
+        self._stream = self._container.add_stream("libx264", rate=Fraction(fps))
+        self._stream.width, self._stream.height = width, height
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.options = {"crf": str(crf), "preset": "veryfast"}
+        self.frames = 0
+
+    def add(self, frame_rgb: np.ndarray) -> None:
+        import av
+
+        if frame_rgb.shape[:2] != (self.size[1], self.size[0]):
+            frame_rgb = cv2.resize(frame_rgb, self.size, interpolation=cv2.INTER_AREA)
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame_rgb, dtype=np.uint8), format="rgb24")
+        for packet in self._stream.encode(frame):
+            self._container.mux(packet)
+        self.frames += 1
+
+    def close(self) -> None:
+        """Flush the encoder and move the file into place."""
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
+        self._atomic.__exit__(None, None, None)
+
+    def abort(self) -> None:
+        """Drop the partial file (the mission failed before the video was complete)."""
+        try:
+            self._container.close()
+        finally:
+            self._atomic.__exit__(RuntimeError, RuntimeError("aborted"), None)
