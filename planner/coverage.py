@@ -1,0 +1,198 @@
+"""Lawnmower coverage plans, descent sub-plans and the rectangle helpers that check them.
+
+World frame as in sim.camera: x east, y north, z up; the field is [0, W] x [0, H].
+All plans here fly yaw 0 (image right = east, image up = north), so a footprint is the
+axis-aligned rectangle of size CameraModel.footprint(z) centred below the waypoint.
+
+Tiling rule (for the field and for a descent over a parent footprint alike): footprint centres
+lie on a grid of footprint size anchored at the rectangle's start corner (north-west unless
+asked otherwise), with just enough columns and rows to cover the rectangle.  Footprints never
+overlap each other; where the rectangle is not a whole number of footprints, the last column /
+row reaches past the far edge (east / south for a north-west start) - that part of the image
+sees ground outside the rectangle, which is harmless.  A footprint wider than a narrow field
+gives a single column.  Rows run along x and alternate direction (boustrophedon).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sim.camera import CameraModel
+
+_CORNERS = ("nw", "ne", "sw", "se")
+_COUNT_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class PlanWaypoint:
+    """A planned full stop: camera position (m, world frame) and yaw (rad). The conductor converts it."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class Rect:
+    """Axis-aligned ground rectangle [x0, x1] x [y0, y1] in world metres."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    def __post_init__(self) -> None:
+        if not (self.x1 >= self.x0 and self.y1 >= self.y0):
+            raise ValueError(f"Rect needs x0 <= x1 and y0 <= y1, got {self}")
+
+    @property
+    def width(self) -> float:
+        return self.x1 - self.x0
+
+    @property
+    def height(self) -> float:
+        return self.y1 - self.y0
+
+    @property
+    def area(self) -> float:
+        return self.width * self.height
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return 0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1)
+
+    def intersection(self, other: "Rect") -> "Rect | None":
+        x0, y0 = max(self.x0, other.x0), max(self.y0, other.y0)
+        x1, y1 = min(self.x1, other.x1), min(self.y1, other.y1)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return Rect(x0, y0, x1, y1)
+
+    def contains_point(self, x: float, y: float, tol: float = 1e-9) -> bool:
+        return self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
+
+
+def footprint_rect(camera: CameraModel, waypoint: PlanWaypoint) -> Rect:
+    """Ground rectangle seen from a waypoint (nadir camera; yaw must be a multiple of pi/2)."""
+    quarter = waypoint.yaw / (0.5 * math.pi)
+    if abs(quarter - round(quarter)) > 1e-9:
+        raise ValueError(f"footprint_rect: yaw must be a multiple of pi/2 for an axis-aligned footprint, got {waypoint.yaw!r}")
+    fw, fh = camera.footprint(waypoint.z)
+    if int(round(quarter)) % 2:
+        fw, fh = fh, fw
+    return Rect(waypoint.x - 0.5 * fw, waypoint.y - 0.5 * fh, waypoint.x + 0.5 * fw, waypoint.y + 0.5 * fh)
+
+
+def overlap_area(a: Rect, b: Rect) -> float:
+    """Area (m^2) shared by two rectangles; 0 when they only touch."""
+    inter = a.intersection(b)
+    return 0.0 if inter is None else inter.area
+
+
+def covered_fraction(target: Rect, rects: list[Rect], samples: int = 200) -> float:
+    """Fraction of `target` covered by the union of `rects`, on a samples x samples grid of cell centres.
+
+    A sampled estimate (exact for union-of-grid tilings up to the grid resolution); used by tests.
+    """
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1, got {samples!r}")
+    covered = 0
+    for j in range(samples):
+        y = target.y0 + (j + 0.5) * target.height / samples
+        for i in range(samples):
+            x = target.x0 + (i + 0.5) * target.width / samples
+            if any(r.contains_point(x, y, tol=0.0) for r in rects):
+                covered += 1
+    return covered / (samples * samples)
+
+
+def grid_counts(extent_m: float, footprint_m: float) -> int:
+    """Number of footprints of size footprint_m needed to cover extent_m (at least one)."""
+    if not (footprint_m > 0):
+        raise ValueError(f"footprint size must be > 0 m, got {footprint_m!r}")
+    if not (extent_m > 0):
+        raise ValueError(f"extent to cover must be > 0 m, got {extent_m!r}")
+    return max(1, math.ceil(extent_m / footprint_m - _COUNT_TOL))
+
+
+def lawnmower_over_rect(
+    camera: CameraModel, rect: Rect, altitude_m: float, start_corner: str = "nw", yaw: float = 0.0
+) -> list[PlanWaypoint]:
+    """Boustrophedon waypoints at altitude_m whose footprints tile `rect` without overlap.
+
+    The grid is anchored at `start_corner` ("nw", "ne", "sw" or "se"); the first row runs from
+    that corner along x, the next row back, and so on towards the opposite edge.
+    """
+    if start_corner not in _CORNERS:
+        raise ValueError(f"start_corner must be one of {_CORNERS}, got {start_corner!r}")
+    if yaw != 0.0:
+        raise ValueError(f"lawnmower plans fly yaw 0 (footprints axis-aligned), got yaw {yaw!r}")
+    fw, fh = camera.footprint(altitude_m)
+    ncols, nrows = grid_counts(rect.width, fw), grid_counts(rect.height, fh)
+    north, west = start_corner[0] == "n", start_corner[1] == "w"
+    xs = [rect.x0 + (i + 0.5) * fw for i in range(ncols)] if west else [rect.x1 - (i + 0.5) * fw for i in range(ncols)]
+    ys = [rect.y1 - (j + 0.5) * fh for j in range(nrows)] if north else [rect.y0 + (j + 0.5) * fh for j in range(nrows)]
+    plan: list[PlanWaypoint] = []
+    for j, y in enumerate(ys):
+        row = xs if j % 2 == 0 else xs[::-1]
+        plan.extend(PlanWaypoint(x, y, altitude_m, yaw) for x in row)
+    return plan
+
+
+def field_lawnmower(
+    camera: CameraModel, width_m: float, height_m: float, altitude_m: float, start_corner: str = "nw"
+) -> list[PlanWaypoint]:
+    """The field's coverage plan at altitude_m: lawnmower over [0, width_m] x [0, height_m]."""
+    if not (width_m > 0 and height_m > 0):
+        raise ValueError(f"field size must be > 0 m, got width_m={width_m!r}, height_m={height_m!r}")
+    return lawnmower_over_rect(camera, Rect(0.0, 0.0, width_m, height_m), altitude_m, start_corner)
+
+
+def _path_length(points: list[tuple[float, float, float]]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
+
+
+def descent_plan(
+    camera: CameraModel,
+    parent: PlanWaypoint,
+    altitude_m: float,
+    next_waypoint: PlanWaypoint | None = None,
+) -> list[PlanWaypoint]:
+    """Sub-lawnmower at altitude_m covering the footprint of `parent` (a waypoint at a higher altitude).
+
+    Without `next_waypoint` it starts at the north-west corner.  With it, the start corner is the
+    one whose sub-plan gives the shortest straight-line path parent -> sub-plan -> next_waypoint
+    (ties keep the order nw, ne, sw, se), so the UAV leaves the region near where it goes next.
+    """
+    if not (altitude_m < parent.z):
+        raise ValueError(f"descent altitude {altitude_m!r} m must be below the parent waypoint's {parent.z!r} m")
+    rect = footprint_rect(camera, parent)
+    if next_waypoint is None:
+        return lawnmower_over_rect(camera, rect, altitude_m, "nw")
+    best: list[PlanWaypoint] | None = None
+    best_len = math.inf
+    for corner in _CORNERS:
+        sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
+        pts = [(parent.x, parent.y, parent.z)] + [(w.x, w.y, w.z) for w in sub]
+        pts.append((next_waypoint.x, next_waypoint.y, next_waypoint.z))
+        length = _path_length(pts)
+        if length < best_len - 1e-9:
+            best, best_len = sub, length
+    assert best is not None
+    return best
+
+
+def insert_descent(
+    plan: list[PlanWaypoint], index: int, camera: CameraModel, altitude_m: float, nearest_next: bool = True
+) -> tuple[list[PlanWaypoint], list[PlanWaypoint]]:
+    """Insert a descent over plan[index]'s footprint before plan[index + 1].
+
+    Returns (new_plan, sub_plan); `plan` itself is not modified.  With nearest_next the sub-plan's
+    start corner is chosen to shorten the path towards plan[index + 1] (see descent_plan).
+    """
+    if not 0 <= index < len(plan):
+        raise ValueError(f"insert_descent: index {index!r} outside the plan of {len(plan)} waypoints")
+    nxt = plan[index + 1] if nearest_next and index + 1 < len(plan) else None
+    sub = descent_plan(camera, plan[index], altitude_m, nxt)
+    return plan[: index + 1] + sub + plan[index + 1 :], sub

@@ -1,0 +1,141 @@
+import itertools
+import math
+
+import pytest
+
+from planner.coverage import (
+    PlanWaypoint,
+    Rect,
+    covered_fraction,
+    descent_plan,
+    field_lawnmower,
+    footprint_rect,
+    insert_descent,
+    lawnmower_over_rect,
+    overlap_area,
+)
+from sim.camera import CameraModel
+
+CAM = CameraModel()
+H_MAX = CAM.altitude_for_gsd(0.03)  # footprint 14.4 m x 10.8 m
+
+
+def _assert_no_overlap(rects):
+    for a, b in itertools.combinations(rects, 2):
+        assert overlap_area(a, b) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_rect_helpers():
+    a, b = Rect(0, 0, 2, 2), Rect(1, 1, 3, 4)
+    assert overlap_area(a, b) == pytest.approx(1.0)
+    assert overlap_area(a, Rect(2, 0, 3, 2)) == 0.0  # touching only
+    assert covered_fraction(a, [Rect(0, 0, 1, 2)], samples=20) == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        Rect(1, 0, 0, 1)
+
+
+def test_footprint_rect_matches_camera():
+    r = footprint_rect(CAM, PlanWaypoint(10.0, 20.0, H_MAX))
+    fw, fh = CAM.footprint(H_MAX)
+    assert (r.width, r.height) == pytest.approx((fw, fh))
+    assert r.centre == pytest.approx((10.0, 20.0))
+    rot = footprint_rect(CAM, PlanWaypoint(0.0, 0.0, H_MAX, yaw=math.pi / 2))
+    assert (rot.width, rot.height) == pytest.approx((fh, fw))
+    with pytest.raises(ValueError):
+        footprint_rect(CAM, PlanWaypoint(0.0, 0.0, H_MAX, yaw=0.3))
+
+
+@pytest.mark.parametrize("size", [(50.0, 30.0), (43.2, 32.4), (10.0, 60.0), (3.0, 3.0)])
+def test_field_lawnmower_covers_without_overlap(size):
+    w, h = size
+    plan = field_lawnmower(CAM, w, h, H_MAX)
+    rects = [footprint_rect(CAM, p) for p in plan]
+    _assert_no_overlap(rects)
+    field = Rect(0, 0, w, h)
+    assert covered_fraction(field, rects, samples=60) == 1.0
+    fw, fh = CAM.footprint(H_MAX)
+    assert len(plan) == math.ceil(w / fw - 1e-9) * math.ceil(h / fh - 1e-9)
+    # every footprint touches the field (no wasted waypoints)
+    assert all(overlap_area(r, field) > 0 for r in rects)
+    assert all(p.z == H_MAX and p.yaw == 0.0 for p in plan)
+
+
+def test_exact_multiple_has_no_overhang():
+    fw, fh = CAM.footprint(H_MAX)
+    plan = field_lawnmower(CAM, 3 * fw, 2 * fh, H_MAX)
+    assert len(plan) == 6
+    union_area = sum(footprint_rect(CAM, p).area for p in plan)
+    assert union_area == pytest.approx(6 * fw * fh)
+    assert max(footprint_rect(CAM, p).x1 for p in plan) == pytest.approx(3 * fw)
+
+
+def test_boustrophedon_order_from_north_west():
+    plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)  # 3 columns x 3 rows
+    fw, fh = CAM.footprint(H_MAX)
+    assert (plan[0].x, plan[0].y) == pytest.approx((fw / 2, 30.0 - fh / 2))
+    rows = [plan[i : i + 3] for i in range(0, 9, 3)]
+    for j, row in enumerate(rows):
+        ys = {round(p.y, 9) for p in row}
+        assert len(ys) == 1  # rows along x
+        xs = [p.x for p in row]
+        assert xs == sorted(xs, reverse=(j % 2 == 1))
+    assert rows[0][0].y > rows[1][0].y > rows[2][0].y  # north to south
+    # consecutive waypoints are neighbours: each step is one footprint
+    for a, b in zip(plan, plan[1:]):
+        step = (abs(a.x - b.x), abs(a.y - b.y))
+        assert step == pytest.approx((fw, 0.0)) or step == pytest.approx((0.0, fh))
+
+
+def test_narrow_field_single_column():
+    plan = field_lawnmower(CAM, 5.0, 40.0, H_MAX)
+    assert len({p.x for p in plan}) == 1
+
+
+@pytest.mark.parametrize("gsd", [0.01, 0.015, 0.02, 0.025])
+def test_descent_plan_covers_parent(gsd):
+    parent = PlanWaypoint(7.2, 24.6, H_MAX)
+    h = CAM.altitude_for_gsd(gsd)
+    sub = descent_plan(CAM, parent, h)
+    rects = [footprint_rect(CAM, p) for p in sub]
+    _assert_no_overlap(rects)
+    target = footprint_rect(CAM, parent)
+    assert covered_fraction(target, rects, samples=60) == 1.0
+    assert all(p.z == pytest.approx(h) for p in sub)
+    assert all(overlap_area(r, target) > 0 for r in rects)
+
+
+def test_descent_plan_rejects_higher_altitude():
+    with pytest.raises(ValueError):
+        descent_plan(CAM, PlanWaypoint(0, 0, 10.0), 12.0)
+
+
+def test_insert_descent_places_sub_plan_before_next():
+    plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)
+    h = CAM.altitude_for_gsd(0.015)
+    new_plan, sub = insert_descent(plan, 1, CAM, h)
+    assert new_plan[:2] == plan[:2]
+    assert new_plan[2 : 2 + len(sub)] == sub
+    assert new_plan[2 + len(sub) :] == plan[2:]
+    assert len(plan) == 9  # input untouched
+    # the chosen start corner is no longer than the north-west default
+    def length(pts):
+        return sum(math.dist((a.x, a.y, a.z), (b.x, b.y, b.z)) for a, b in zip(pts, pts[1:]))
+    nw = descent_plan(CAM, plan[1], h)
+    assert length([plan[1], *sub, plan[2]]) <= length([plan[1], *nw, plan[2]]) + 1e-9
+    # descent at the last waypoint works too
+    last_plan, last_sub = insert_descent(plan, len(plan) - 1, CAM, h)
+    assert last_plan[-len(last_sub):] == last_sub
+    with pytest.raises(ValueError):
+        insert_descent(plan, 9, CAM, h)
+
+
+def test_lawnmower_corner_variants_cover():
+    rect = Rect(0, 0, 20, 15)
+    h = CAM.altitude_for_gsd(0.02)
+    for corner in ("nw", "ne", "sw", "se"):
+        sub = lawnmower_over_rect(CAM, rect, h, corner)
+        rects = [footprint_rect(CAM, p) for p in sub]
+        _assert_no_overlap(rects)
+        assert covered_fraction(rect, rects, samples=40) == 1.0
+    with pytest.raises(ValueError):
+        lawnmower_over_rect(CAM, rect, h, "north")
