@@ -1,0 +1,188 @@
+"""Mission strategies behind one small interface.
+
+  decide(sigma, h_max) -> Decision     at every h_max waypoint, from the image's vegetation ratio
+  observe_descent(sigma_hmax, sigma_hprime, h_max, h_prime) -> bool
+                                       after a descent; True when the strategy learned from it
+
+Strategies: "lawnmower" (never descends; the conductor flies it at --gsd), "adaptive" (the GP
+rule of planner.decision with O updated online), "non-adaptive" (the same rule, O frozen after
+initialisation) and "linear" (h' continuous and linear in sigma, fitted on the init field).
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Protocol
+
+import numpy as np
+
+from planner.altitudes import AltitudeLevels
+from planner.decision import Decision, GPDecisionRule, field_time_price
+from planner.initialisation import InitialisationData
+
+STRATEGY_NAMES = ("lawnmower", "adaptive", "non-adaptive", "linear")
+
+
+class Strategy(Protocol):
+    name: str
+
+    def decide(self, sigma: float, h_max: float) -> Decision: ...
+
+    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool: ...
+
+
+def _check_sigma(sigma: float) -> float:
+    if not (isinstance(sigma, (int, float, np.floating)) and 0.0 <= float(sigma) <= 1.0):
+        raise ValueError(f"sigma must be a vegetation ratio in [0, 1], got {sigma!r}")
+    return float(sigma)
+
+
+class LawnmowerStrategy:
+    """Fixed-altitude coverage: always continue."""
+
+    name = "lawnmower"
+
+    def decide(self, sigma: float, h_max: float) -> Decision:
+        _check_sigma(sigma)
+        return Decision(False, None, {"reason": "lawnmower never descends", "sigma": float(sigma)})
+
+    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool:
+        return False
+
+
+class GPStrategy:
+    """The GP decision rule; 'adaptive' learns online, 'non-adaptive' is frozen."""
+
+    def __init__(self, rule: GPDecisionRule, name: str) -> None:
+        self.rule = rule
+        self.name = name
+
+    def decide(self, sigma: float, h_max: float) -> Decision:
+        return self.rule.decide(sigma, h_max)
+
+    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool:
+        return self.rule.observe_descent(sigma_hmax, sigma_hprime, h_max, h_prime)
+
+
+def best_altitudes(init: InitialisationData, times_s: dict[float, float], time_price_per_s: float) -> np.ndarray:
+    """Per region, the level altitude maximising mIoU gain - price * descent time (h_max: no gain, no time)."""
+    alts = init.altitudes_m
+    best = []
+    for r in init.regions:
+        values = []
+        for k, h in enumerate(alts):
+            if k == len(alts) - 1:
+                values.append(0.0)
+            elif math.isfinite(r.miou[k]) and math.isfinite(r.miou[-1]):
+                values.append(r.miou[k] - r.miou[-1] - time_price_per_s * times_s[h])
+            else:
+                values.append(-math.inf)
+        best.append(alts[int(np.argmax(values))])
+    return np.array(best, dtype=float)
+
+
+class LinearStrategy:
+    """h'(sigma) = clip(a + b * sigma, h_min, h_max) by least squares of the best altitude on the init field."""
+
+    name = "linear"
+
+    def __init__(self, intercept_m: float, slope_m: float, h_min: float, h_max: float, epsilon_m: float = 0.25) -> None:
+        if not (0 < h_min < h_max):
+            raise ValueError(f"need 0 < h_min < h_max, got {h_min!r}, {h_max!r}")
+        if not (epsilon_m >= 0):
+            raise ValueError(f"epsilon_m must be >= 0, got {epsilon_m!r}")
+        self.intercept_m, self.slope_m = float(intercept_m), float(slope_m)
+        self.h_min, self.h_max, self.epsilon_m = float(h_min), float(h_max), float(epsilon_m)
+
+    @classmethod
+    def fit(
+        cls, init: InitialisationData, times_s: dict[float, float], time_price_per_s: float, epsilon_m: float = 0.25
+    ) -> "LinearStrategy":
+        sigma = init.sigma_at(len(init.altitudes_m) - 1)
+        target = best_altitudes(init, times_s, time_price_per_s)
+        if sigma.size == 0:
+            raise ValueError("linear strategy: the initialisation data has no regions")
+        if np.ptp(sigma) > 0:
+            slope, intercept = np.polyfit(sigma, target, 1)
+        else:
+            slope, intercept = 0.0, float(np.mean(target))
+        return cls(intercept, slope, init.altitudes_m[0], init.h_max, epsilon_m)
+
+    def altitude(self, sigma: float) -> float:
+        return float(np.clip(self.intercept_m + self.slope_m * sigma, self.h_min, self.h_max))
+
+    def decide(self, sigma: float, h_max: float) -> Decision:
+        sigma = _check_sigma(sigma)
+        if abs(h_max - self.h_max) > 1e-6 * max(1.0, self.h_max):
+            raise ValueError(f"h_max {h_max!r} m differs from the fitted h_max {self.h_max!r} m")
+        h = self.altitude(sigma)
+        details = {"sigma": sigma, "h_linear_m": h, "intercept_m": self.intercept_m, "slope_m": self.slope_m}
+        if h < self.h_max - self.epsilon_m:
+            return Decision(True, h, {**details, "reason": "linear altitude below h_max"})
+        return Decision(False, None, {**details, "reason": "linear altitude at h_max"})
+
+    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool:
+        return False
+
+
+def _check_init_matches(levels: AltitudeLevels, init: InitialisationData) -> None:
+    if len(init.altitudes_m) != len(levels.altitudes_m) or any(
+        abs(a - b) > 1e-6 for a, b in zip(init.altitudes_m, levels.altitudes_m)
+    ):
+        raise ValueError(
+            f"initialisation data was collected at altitudes {init.altitudes_m} m, "
+            f"but the mission levels are {levels.altitudes_m} m (GSD {levels.gsd_cm} cm/px)"
+        )
+    if not init.regions:
+        raise ValueError("initialisation data has no regions")
+
+
+def make_strategy(
+    name: str,
+    *,
+    levels: AltitudeLevels | None = None,
+    init_data: InitialisationData | None = None,
+    descent_time_s: Callable[[float], float] | None = None,
+    time_price_per_s: float | None = None,
+    price_scale: float = 1.0,
+    linear_epsilon_m: float = 0.25,
+    **rule_kwargs,
+) -> Strategy:
+    """Build a strategy by name ("lawnmower", "adaptive", "non-adaptive", "linear").
+
+    All but "lawnmower" need levels, init_data and descent_time_s.  The price of time is
+    time_price_per_s when given, else price_scale * planner.decision.field_time_price on the
+    init data (mean mIoU gain of the next level below h_max per second of its descent).
+    rule_kwargs go to GPDecisionRule (min_gain, max_points, random_state, ...).
+    """
+    key = name.strip().lower().replace("_", "-") if isinstance(name, str) else name
+    if key == "lawnmower":
+        return LawnmowerStrategy()
+    if key not in STRATEGY_NAMES:
+        raise ValueError(f"unknown strategy {name!r}; expected one of {', '.join(STRATEGY_NAMES)}")
+    if levels is None or init_data is None or descent_time_s is None:
+        raise ValueError(f"strategy {key!r} needs levels, init_data and descent_time_s")
+    if len(levels) < 2:
+        raise ValueError(f"strategy {key!r} needs at least two GSD levels, got {levels.gsd_cm}")
+    _check_init_matches(levels, init_data)
+    candidates = levels.lower_than(levels.h_max)
+    times = {h: float(descent_time_s(h)) for h in candidates}
+    if time_price_per_s is None:
+        if not (price_scale >= 0):
+            raise ValueError(f"price_scale must be >= 0, got {price_scale!r}")
+        next_index = len(levels) - 2
+        time_price_per_s = price_scale * field_time_price(
+            init_data.miou_at(len(levels) - 1), init_data.miou_at(next_index), times[levels.altitudes_m[next_index]]
+        )
+    if key == "linear":
+        return LinearStrategy.fit(init_data, times, time_price_per_s, linear_epsilon_m)
+    rule = GPDecisionRule(
+        init_data.o_rows(),
+        init_data.i_rows(),
+        levels.h_max,
+        candidates,
+        lambda h: times[h],
+        time_price_per_s,
+        frozen=(key == "non-adaptive"),
+        **rule_kwargs,
+    )
+    return GPStrategy(rule, key)
