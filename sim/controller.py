@@ -1,0 +1,233 @@
+"""Geometric tracking controller on SE(3) (Lee, Leok, McClamroch, CDC 2010) and a rotor mixer.
+
+The controller maps a reference (position, velocity, acceleration, jerk, yaw, yaw rate) and the
+measured state to four rotor thrust commands:
+
+  F_d = m (-k_x e_x - k_v e_v + a_d + g e3) + D v_d      desired force (world), D = rotor drag
+  f   = F_d . R e3                                       collective thrust
+  R_d = [b2d x b3d, b3d x b1c / |.|, F_d / |F_d|],  b1c = (cos yaw_d, sin yaw_d, 0)
+  e_R = 1/2 vee(R_d^T R - R^T R_d),  e_W = W - R^T R_d W_d
+  M   = J (-k_R e_R - k_W e_W) + W x J W
+
+Feed-forward terms: the reference acceleration (the brief's requirement), the drag the vehicle
+will meet at the reference velocity (the model's own linear drag), and the reference jerk turned
+into the desired body rate W_d (derivative of b3d), which removes most of the attitude lag.
+
+Gains (defaults in ControllerGains) are per unit mass / inertia, chosen by bandwidth separation:
+- motors: first-order pole at 1 / 0.03 s = 33 rad/s;
+- attitude (roll/pitch): k_R = 225 1/s^2, k_W = 24 1/s, i.e. natural frequency 15 rad/s,
+  damping 0.8 - about half the motor pole so the motor lag costs little phase;
+- yaw: 36 1/s^2 and 10.8 1/s (6 rad/s, damping 0.9): yaw authority comes from rotor drag
+  only (k_m/k_f = 1.7 cm), so it is kept slow and it is the first thing given up in saturation;
+- position: k_x = 6.25 1/s^2, k_v = 5 1/s (2.5 rad/s, critically damped): 6x below the
+  attitude loop, so the attitude looks instantaneous to it; the feed-forward terms do the
+  tracking, the feedback only corrects the residual, which keeps the loop gentle on the motors.
+
+Everything per step is plain Python float arithmetic (no numpy, no allocation beyond tuples that
+PyBullet already returns) because the controller runs at the physics rate, 240 Hz.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.vehicle import VehicleParams, rotation_from_quaternion
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains per unit mass (position) or per unit inertia (attitude); see the module docstring."""
+
+    k_position: float = 6.25          # 1/s^2
+    k_velocity: float = 5.0           # 1/s
+    k_attitude: float = 225.0         # 1/s^2, roll and pitch
+    k_rate: float = 24.0              # 1/s, roll and pitch
+    k_attitude_yaw: float = 36.0      # 1/s^2
+    k_rate_yaw: float = 10.8          # 1/s
+    max_tilt_deg: float = 35.0        # the desired thrust direction is clipped to this cone
+    min_thrust_fraction: float = 0.2  # of the weight: never command a free fall
+    drag_feedforward: bool = True
+    jerk_feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("k_position", "k_velocity", "k_attitude", "k_rate", "k_attitude_yaw", "k_rate_yaw"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"ControllerGains.{name} must be finite, got {getattr(self, name)!r}")
+        if not (0.0 < self.max_tilt_deg < 90.0):
+            raise ValueError(f"ControllerGains.max_tilt_deg must be in (0, 90), got {self.max_tilt_deg!r}")
+        if not (0.0 <= self.min_thrust_fraction < 1.0):
+            raise ValueError(
+                f"ControllerGains.min_thrust_fraction must be in [0, 1), got {self.min_thrust_fraction!r}")
+
+
+def allocation_matrix(params: VehicleParams) -> np.ndarray:
+    """4x4 map from rotor thrusts to (collective thrust, roll, pitch, yaw torque) in the body frame."""
+    rows = np.zeros((4, 4))
+    for i, ((x, y, _), spin) in enumerate(zip(params.rotor_positions, params.rotor_spin)):
+        rows[:, i] = (1.0, y, -x, -spin * params.drag_to_thrust_m)
+    return rows
+
+
+class Mixer:
+    """Thrust/torque -> rotor thrusts, respecting [min, max] rotor thrust.
+
+    Priority when the request does not fit: roll/pitch torque first (the vehicle must stay
+    upright; the collective is shifted to make room, and only if the roll/pitch spread alone is
+    wider than the thrust range is it scaled down), then the collective as asked where it fits,
+    then yaw torque, which gets whatever headroom is left (scaled, never sign-flipped).
+    """
+
+    def __init__(self, params: VehicleParams) -> None:
+        inv = np.linalg.inv(allocation_matrix(params))
+        self.c_thrust = tuple(float(v) for v in inv[:, 0])
+        self.c_roll = tuple(float(v) for v in inv[:, 1])
+        self.c_pitch = tuple(float(v) for v in inv[:, 2])
+        self.c_yaw = tuple(float(v) for v in inv[:, 3])
+        self.lo = params.rotor_thrust_min_n
+        self.hi = params.rotor_thrust_max_n
+        self.saturated_steps = 0
+        self._u = [0.0, 0.0, 0.0, 0.0]
+
+    def mix(self, thrust: float, mx: float, my: float, mz: float, out: list) -> None:
+        """Write the four rotor thrust commands (N) into `out`."""
+        lo, hi = self.lo, self.hi
+        ct, cr, cp, cy = self.c_thrust, self.c_roll, self.c_pitch, self.c_yaw
+        u = self._u
+        umax = -1e300
+        umin = 1e300
+        for i in range(4):
+            v = ct[i] * thrust + cr[i] * mx + cp[i] * my
+            u[i] = v
+            if v > umax:
+                umax = v
+            if v < umin:
+                umin = v
+        if umax > hi or umin < lo:
+            self.saturated_steps += 1
+            span = umax - umin
+            if span > hi - lo:
+                # Roll/pitch spread alone exceeds the range: scale it and centre it.
+                s = (hi - lo) / span
+                mid = 0.5 * (umax + umin)
+                for i in range(4):
+                    u[i] = 0.5 * (hi + lo) + s * (u[i] - mid)
+            else:
+                shift = hi - umax if umax > hi else lo - umin
+                for i in range(4):
+                    u[i] += shift
+        s_yaw = 1.0
+        for i in range(4):
+            y = cy[i] * mz
+            if y > 0.0:
+                room = (hi - u[i]) / y
+            elif y < 0.0:
+                room = (lo - u[i]) / y
+            else:
+                continue
+            if room < s_yaw:
+                s_yaw = room
+        if s_yaw < 0.0:
+            s_yaw = 0.0
+        for i in range(4):
+            out[i] = u[i] + s_yaw * cy[i] * mz
+
+
+class SE3Controller:
+    """Lee et al. geometric controller with acceleration, drag and jerk feed-forward."""
+
+    def __init__(self, params: VehicleParams, gains: ControllerGains | None = None) -> None:
+        self.params = params
+        self.gains = gains if gains is not None else ControllerGains()
+        self.mixer = Mixer(params)
+        g = self.gains
+        self.m = params.mass_kg
+        self.gravity = params.gravity_mps2
+        self.jx, self.jy, self.jz = (float(v) for v in params.inertia_kg_m2)
+        cx, _, cz = params.linear_drag_n_per_mps
+        self.drag_xy = float(cx) if g.drag_feedforward else 0.0
+        self.drag_z = float(cz) if g.drag_feedforward else 0.0
+        self.tan_tilt = math.tan(math.radians(g.max_tilt_deg))
+        self.min_fz = g.min_thrust_fraction * params.weight_n
+        self.last_thrust = 0.0
+
+    def compute(self, pos, quat, vel, omega, ref_pos, ref_vel, ref_acc, ref_jerk, yaw_d: float,
+                yaw_rate_d: float, out: list) -> None:
+        """Write four rotor thrust commands (N) into `out`.
+
+        pos, vel, omega: world frame (PyBullet's base velocity convention); quat: xyzw.
+        ref_*: 3-sequences in the world frame; yaw_d in rad, yaw_rate_d in rad/s.
+        """
+        g = self.gains
+        m = self.m
+        kx, kv = g.k_position, g.k_velocity
+        # Desired force in the world frame.
+        fx = m * (ref_acc[0] - kx * (pos[0] - ref_pos[0]) - kv * (vel[0] - ref_vel[0])) + self.drag_xy * ref_vel[0]
+        fy = m * (ref_acc[1] - kx * (pos[1] - ref_pos[1]) - kv * (vel[1] - ref_vel[1])) + self.drag_xy * ref_vel[1]
+        fz = (m * (ref_acc[2] + self.gravity - kx * (pos[2] - ref_pos[2]) - kv * (vel[2] - ref_vel[2]))
+              + self.drag_z * ref_vel[2])
+        if fz < self.min_fz:
+            fz = self.min_fz
+        fh = math.sqrt(fx * fx + fy * fy)
+        fh_max = fz * self.tan_tilt
+        if fh > fh_max:
+            s = fh_max / fh
+            fx *= s
+            fy *= s
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
+        b3x, b3y, b3z = fx / n, fy / n, fz / n
+
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        thrust = fx * r02 + fy * r12 + fz * r22
+
+        c, s = math.cos(yaw_d), math.sin(yaw_d)
+        # b2d = b3d x b1c, normalised; b1d = b2d x b3d.
+        b2x, b2y, b2z = -b3z * s, b3z * c, b3x * s - b3y * c
+        k = 1.0 / math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+        b2x, b2y, b2z = b2x * k, b2y * k, b2z * k
+        b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
+
+        # E = R_d^T R.
+        e00 = b1x * r00 + b1y * r10 + b1z * r20
+        e01 = b1x * r01 + b1y * r11 + b1z * r21
+        e02 = b1x * r02 + b1y * r12 + b1z * r22
+        e10 = b2x * r00 + b2y * r10 + b2z * r20
+        e11 = b2x * r01 + b2y * r11 + b2z * r21
+        e12 = b2x * r02 + b2y * r12 + b2z * r22
+        e20 = b3x * r00 + b3y * r10 + b3z * r20
+        e21 = b3x * r01 + b3y * r11 + b3z * r21
+        e22 = b3x * r02 + b3y * r12 + b3z * r22
+        erx = 0.5 * (e21 - e12)
+        ery = 0.5 * (e02 - e20)
+        erz = 0.5 * (e10 - e01)
+
+        # Desired body rate (in the desired frame) from the jerk: d(b3d)/dt.
+        if g.jerk_feedforward:
+            jx, jy, jz = m * ref_jerk[0], m * ref_jerk[1], m * ref_jerk[2]
+            if fh >= fh_max and fh > 0.0:
+                jx = jy = 0.0  # clipped: the reference is not followed anyway
+            d = jx * b3x + jy * b3y + jz * b3z
+            dbx, dby, dbz = (jx - d * b3x) / n, (jy - d * b3y) / n, (jz - d * b3z) / n
+            wdx = -(b2x * dbx + b2y * dby + b2z * dbz)
+            wdy = b1x * dbx + b1y * dby + b1z * dbz
+        else:
+            wdx = wdy = 0.0
+        wdz = yaw_rate_d * b3z
+
+        # Body rates W = R^T omega_world.
+        ox, oy, oz = omega
+        wx = r00 * ox + r10 * oy + r20 * oz
+        wy = r01 * ox + r11 * oy + r21 * oz
+        wz = r02 * ox + r12 * oy + r22 * oz
+        ewx = wx - (e00 * wdx + e10 * wdy + e20 * wdz)
+        ewy = wy - (e01 * wdx + e11 * wdy + e21 * wdz)
+        ewz = wz - (e02 * wdx + e12 * wdy + e22 * wdz)
+
+        jxx, jyy, jzz = self.jx, self.jy, self.jz
+        kr, kw = g.k_attitude, g.k_rate
+        mx = jxx * (-kr * erx - kw * ewx) + (wy * jzz * wz - wz * jyy * wy)
+        my = jyy * (-kr * ery - kw * ewy) + (wz * jxx * wx - wx * jzz * wz)
+        mz = jzz * (-g.k_attitude_yaw * erz - g.k_rate_yaw * ewz) + (wx * jyy * wy - wy * jxx * wx)
+        self.last_thrust = thrust
+        self.mixer.mix(thrust, mx, my, mz, out)

@@ -1,0 +1,381 @@
+"""Flying the mission: Ruckig legs tracked by the SE(3) controller on the rotor-force vehicle.
+
+The mission conductor calls fly_to(waypoint) for each waypoint (the first call flies the
+take-off from the ground at `home`) and hover(seconds, phase) while an image is segmented or
+the next plan is made.  Mission time is the simulation clock: physics_steps / 240 Hz, split
+into flight_s and hover_s["segmentation"], hover_s["planning"] (plus ground_s for waiting
+before take-off).
+
+A waypoint is reached when, after its reference has ended, the vehicle is within
+position_tolerance_m of it and slower than speed_tolerance_mps; that instant is the capture.
+Take-off: a vertical Ruckig leg from the resting pose to the first waypoint's altitude above
+home, then (if the waypoint is not above home) a level leg to it; fly_to returns one LegResult
+summing both.
+
+Safety guard, checked every physics step: tilt past max_tilt_deg (60), altitude below
+min_altitude_m (0.3) once airborne (the take-off climb arms it), tracking error past
+max_tracking_error_m (2), a non-finite state, or a leg not settling within settle_timeout_s
+after its reference ended all raise FlightDiverged; telemetry flown so far stays in
+self.telemetry and the simulator refuses further commands.
+
+Loop cost: two PyBullet state reads, six force/torque calls and one stepSimulation per step,
+and the controller in plain floats; the reference is Ruckig's at_time (about 0.5 us).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import pybullet as p
+
+from sim.controller import ControllerGains, SE3Controller
+from sim.telemetry import PHASE_CODES, Telemetry
+from sim.trajectory import Leg, TrajectoryLimits, trapezoid_time
+from sim.vehicle import PHYSICS_DT_S, Quadrotor, VehicleParams, default_params, yaw_from_quaternion
+
+HOVER_PHASES = ("segmentation", "planning")
+
+
+class FlightDiverged(RuntimeError):
+    """The vehicle left its safe envelope; `reason` says which bound and the values."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    x: float
+    y: float
+    z: float
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "z", "yaw"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"Waypoint.{name} must be a finite number, got {v!r}")
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (float(self.x), float(self.y), float(self.z))
+
+
+@dataclass(frozen=True)
+class LegResult:
+    """What flying one leg cost and how the capture went."""
+
+    start: Waypoint
+    target: Waypoint
+    ruckig_duration_s: float      # sum of the reference durations (take-off: climb + level leg)
+    flown_s: float                # sim time from leg start to 'reached' (the capture instant)
+    distance_m: float             # length of the straight reference path(s)
+    analytic_s: float             # trapezoid_time of the same path(s), v = a = 2 m/s
+    capture_speed_mps: float
+    capture_error_m: float        # distance to the waypoint at capture
+    max_tracking_error_m: float = 0.0
+    takeoff: bool = False
+
+
+@dataclass
+class _FlightConfig:
+    max_tilt_deg: float = 60.0
+    min_altitude_m: float = 0.3
+    max_tracking_error_m: float = 2.0
+    settle_timeout_s: float = 10.0
+
+
+class FlightSim:
+    """A quadrotor flying waypoint to waypoint in a PyBullet client, on the simulation clock."""
+
+    def __init__(self, client: int | None = None, params: VehicleParams | None = None,
+                 limits: TrajectoryLimits | None = None, home=(0.0, 0.0), position_tolerance_m: float = 0.1,
+                 speed_tolerance_mps: float = 0.1, telemetry_rate_hz: float = 20.0,
+                 controller_gains: ControllerGains | None = None, max_tilt_deg: float = 60.0,
+                 min_altitude_m: float = 0.3, max_tracking_error_m: float = 2.0,
+                 settle_timeout_s: float = 10.0, solver_iterations: int | None = 10) -> None:
+        for name, v in (("position_tolerance_m", position_tolerance_m), ("speed_tolerance_mps", speed_tolerance_mps),
+                        ("max_tracking_error_m", max_tracking_error_m), ("settle_timeout_s", settle_timeout_s),
+                        ("min_altitude_m", min_altitude_m)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"FlightSim {name} must be a finite number > 0, got {v!r}")
+        if not (0.0 < max_tilt_deg < 180.0):
+            raise ValueError(f"FlightSim max_tilt_deg must be in (0, 180), got {max_tilt_deg!r}")
+        if len(home) != 2 or not all(math.isfinite(float(c)) for c in home):
+            raise ValueError(f"FlightSim home must be (x, y) finite metres, got {home!r}")
+        self.params = params if params is not None else default_params()
+        self.limits = limits if limits is not None else TrajectoryLimits()
+        self.position_tolerance_m = float(position_tolerance_m)
+        self.speed_tolerance_mps = float(speed_tolerance_mps)
+        self.config = _FlightConfig(float(max_tilt_deg), float(min_altitude_m), float(max_tracking_error_m),
+                                    float(settle_timeout_s))
+        self.dt_s = PHYSICS_DT_S
+        self.own_client = client is None
+        if client is None:
+            client = p.connect(p.DIRECT)
+            plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
+            p.createMultiBody(0.0, plane, basePosition=(0.0, 0.0, 0.0), physicsClientId=client)
+        self.client = int(client)
+        p.setTimeStep(self.dt_s, physicsClientId=self.client)
+        p.setGravity(0.0, 0.0, -self.params.gravity_mps2, physicsClientId=self.client)
+        if solver_iterations is not None:
+            # Contacts only matter on the ground; a few iterations settle the resting vehicle.
+            p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), physicsClientId=self.client)
+        self.home = (float(home[0]), float(home[1]))
+        self.vehicle = Quadrotor(self.client, self.params, position=self.home, yaw=0.0, dt_s=self.dt_s)
+        self.controller = SE3Controller(self.params, controller_gains)
+        self.telemetry = Telemetry(telemetry_rate_hz)
+        self._telemetry_every = max(1, int(round(1.0 / (telemetry_rate_hz * self.dt_s))))
+
+        self.physics_steps = 0
+        self.flight_s = 0.0
+        self.hover_s: dict[str, float] = {name: 0.0 for name in HOVER_PHASES}
+        self.ground_s = 0.0
+        self.legs: list[LegResult] = []
+        self.max_tracking_error_m = 0.0
+        self.airborne = False
+        self.diverged: str | None = None
+        pos, quat, _, _ = self.vehicle.read_state()
+        self._hold = Waypoint(pos[0], pos[1], pos[2], yaw_from_quaternion(*quat))
+        self._commands = [0.0, 0.0, 0.0, 0.0]
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def time_s(self) -> float:
+        """Simulation clock (s) since this simulator was created."""
+        return self.physics_steps * self.dt_s
+
+    def camera_pose(self) -> tuple[float, float, float, float]:
+        """(x, y, z, yaw) of the body now; the camera is on a nadir gimbal at the body origin."""
+        pos, quat, _, _ = self.vehicle.read_state()
+        return float(pos[0]), float(pos[1]), float(pos[2]), yaw_from_quaternion(*quat)
+
+    def fly_to(self, wp: Waypoint) -> LegResult:
+        """Fly a rest-to-rest leg to `wp` (the first call takes off) and return when it is reached."""
+        self._check_usable()
+        if not isinstance(wp, Waypoint):
+            raise ValueError(f"fly_to expects a Waypoint, got {type(wp).__name__}")
+        if wp.z < self.config.min_altitude_m + self.position_tolerance_m:
+            raise ValueError(f"waypoint altitude {wp.z:.3f} m is below the safety floor "
+                             f"{self.config.min_altitude_m + self.position_tolerance_m:.2f} m")
+        start = self._hold
+        t0 = self.time_s
+        legs: list[Leg] = []
+        takeoff = not self.airborne
+        if takeoff and (abs(wp.x - start.x) > 1e-9 or abs(wp.y - start.y) > 1e-9):
+            climb = Waypoint(start.x, start.y, wp.z, start.yaw)
+            legs.append(Leg(start.position, climb.position, start.yaw, start.yaw, self.limits))
+            legs.append(Leg(climb.position, wp.position, start.yaw, wp.yaw, self.limits))
+        else:
+            legs.append(Leg(start.position, wp.position, start.yaw, wp.yaw, self.limits))
+        max_err = 0.0
+        speed = err = 0.0
+        for leg in legs:
+            speed, err, leg_max = self._run(leg, len(self.legs), PHASE_CODES["flight"], settle=True, steps=0)
+            self._hold = Waypoint(*leg.target, leg.yaw_target)
+            max_err = max(max_err, leg_max)
+        self._hold = wp if abs(wp.yaw - self._hold.yaw) < 1e-9 else Waypoint(wp.x, wp.y, wp.z, self._hold.yaw)
+        flown = self.time_s - t0
+        self.flight_s += flown
+        result = LegResult(start=start, target=wp, ruckig_duration_s=sum(leg.duration_s for leg in legs),
+                           flown_s=flown, distance_m=sum(leg.distance_m for leg in legs),
+                           analytic_s=sum(trapezoid_time(leg.distance_m) for leg in legs),
+                           capture_speed_mps=speed, capture_error_m=err, max_tracking_error_m=max_err,
+                           takeoff=takeoff)
+        self.legs.append(result)
+        return result
+
+    def hover(self, seconds: float, phase: str) -> None:
+        """Hold the last waypoint for `seconds` of simulation time, charged to `phase`.
+
+        Before take-off the vehicle waits on the ground with motors off (charged to the phase
+        all the same, since the mission clock runs).
+        """
+        self._check_usable()
+        if phase not in HOVER_PHASES:
+            raise ValueError(f"hover phase must be one of {HOVER_PHASES}, got {phase!r}")
+        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds >= 0):
+            raise ValueError(f"hover seconds must be a finite number >= 0, got {seconds!r}")
+        steps = int(round(seconds / self.dt_s))
+        if steps == 0:
+            return
+        t0 = self.time_s
+        hold = self._hold
+        leg = Leg(hold.position, hold.position, hold.yaw, hold.yaw, self.limits)
+        self._run(leg, len(self.legs) - 1, PHASE_CODES[phase], settle=False, steps=steps)
+        self.hover_s[phase] += self.time_s - t0
+
+    def close(self) -> None:
+        """Disconnect the client if this simulator created it."""
+        if self.own_client and p.isConnected(self.client):
+            p.disconnect(self.client)
+
+    # ------------------------------------------------------------------ internals
+    def _check_usable(self) -> None:
+        if self.diverged is not None:
+            raise FlightDiverged(f"flight already diverged earlier: {self.diverged}")
+
+    def _diverge(self, reason: str) -> None:
+        self.diverged = f"t={self.time_s:.3f} s: {reason}"
+        raise FlightDiverged(self.diverged)
+
+    def _run(self, leg: Leg, leg_index: int, phase: int, settle: bool, steps: int) -> tuple[float, float, float]:
+        """Step the physics along `leg`: until reached (settle) or for `steps` steps.
+
+        Returns (speed, distance to target, max tracking error) at the end.
+        """
+        dt = self.dt_s
+        inv_dt = 1.0 / dt
+        cid = self.client
+        body = self.vehicle.body
+        get_pose = p.getBasePositionAndOrientation
+        get_vel = p.getBaseVelocity
+        step_sim = p.stepSimulation
+        apply = self.vehicle.apply
+        compute = self.controller.compute
+        cmd = self._commands
+        thrusts = self.vehicle.thrusts
+        record = self.telemetry.record
+        every = self._telemetry_every
+        cfg = self.config
+        cos_tilt = math.cos(math.radians(cfg.max_tilt_deg))
+        min_alt = cfg.min_altitude_m
+        max_err_bound = cfg.max_tracking_error_m
+        pos_tol2 = self.position_tolerance_m ** 2
+        spd_tol2 = self.speed_tolerance_mps ** 2
+        traj_at = leg.trajectory.at_time
+        pos_end = leg.position_duration_s
+        end_s = leg.duration_s
+        tx, ty, tz = leg.target
+        ref_end = list(leg.target)
+        zero3 = [0.0, 0.0, 0.0]
+        yaw_const = leg.yaw_trajectory is None
+        yaw_d, yaw_rate_d = leg.yaw_start, 0.0
+        max_steps = steps if not settle else int(math.ceil((end_s + cfg.settle_timeout_s) * inv_dt))
+        motors_on = self.airborne or settle
+        airborne = self.airborne
+        ax_prev = ay_prev = az_prev = 0.0
+        jerk = [0.0, 0.0, 0.0]
+        leg_max = 0.0
+        n = 0
+        err = speed2 = 0.0
+        while True:
+            t = n * dt
+            pos, quat = get_pose(body, physicsClientId=cid)
+            vel, omega = get_vel(body, physicsClientId=cid)
+            px, py, pz = pos
+            if t < pos_end:
+                rp, rv, ra = traj_at(t)
+            else:
+                rp, rv, ra = ref_end, zero3, zero3
+            if not yaw_const:
+                yaw_d, yaw_rate_d = leg.yaw_at(t)
+            ex, ey, ez = px - rp[0], py - rp[1], pz - rp[2]
+            err = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if err > leg_max:
+                leg_max = err
+            # --- safety guard
+            tilt_cos = 1.0 - 2.0 * (quat[0] * quat[0] + quat[1] * quat[1])
+            if not airborne and pz > min_alt and motors_on:
+                airborne = self.airborne = True
+            if not (err <= max_err_bound):  # also catches NaN
+                self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
+                self._diverge(f"tracking error {err:.2f} m exceeds {max_err_bound:.2f} m at "
+                              f"({px:.2f}, {py:.2f}, {pz:.2f}), reference ({rp[0]:.2f}, {rp[1]:.2f}, {rp[2]:.2f})")
+            if tilt_cos < cos_tilt:
+                self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
+                self._diverge(f"tilt {math.degrees(math.acos(max(-1.0, min(1.0, tilt_cos)))):.1f} deg exceeds "
+                              f"{cfg.max_tilt_deg:.1f} deg at ({px:.2f}, {py:.2f}, {pz:.2f})")
+            if airborne and pz < min_alt:
+                self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
+                self._diverge(f"altitude {pz:.2f} m below the {min_alt:.2f} m floor outside take-off "
+                              f"at ({px:.2f}, {py:.2f})")
+            # --- reached / done
+            if settle:
+                if t >= end_s:
+                    dx, dy, dz = px - tx, py - ty, pz - tz
+                    speed2 = vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2]
+                    if dx * dx + dy * dy + dz * dz <= pos_tol2 and speed2 <= spd_tol2:
+                        err = math.sqrt(dx * dx + dy * dy + dz * dz)
+                        break
+                if n >= max_steps:
+                    self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
+                    self._diverge(f"waypoint ({tx:.2f}, {ty:.2f}, {tz:.2f}) not reached within "
+                                  f"{cfg.settle_timeout_s:.1f} s after its {end_s:.2f} s reference "
+                                  f"(at ({px:.2f}, {py:.2f}, {pz:.2f}))")
+            elif n >= steps:
+                dx, dy, dz = px - tx, py - ty, pz - tz
+                speed2 = vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2]
+                err = math.sqrt(dx * dx + dy * dy + dz * dz)
+                break
+            # --- control and physics
+            if motors_on:
+                jerk[0] = (ra[0] - ax_prev) * inv_dt
+                jerk[1] = (ra[1] - ay_prev) * inv_dt
+                jerk[2] = (ra[2] - az_prev) * inv_dt
+                ax_prev, ay_prev, az_prev = ra[0], ra[1], ra[2]
+                compute(pos, quat, vel, omega, rp, rv, ra, jerk, yaw_d, yaw_rate_d, cmd)
+            apply(cmd, quat, vel)
+            if self.physics_steps % every == 0:
+                record(self.physics_steps * dt, pos, quat, vel, rp, rv, thrusts, err,
+                       phase if motors_on else PHASE_CODES["ground"], leg_index)
+            step_sim(physicsClientId=cid)
+            self.physics_steps += 1
+            n += 1
+        if leg_max > self.max_tracking_error_m:
+            self.max_tracking_error_m = leg_max
+        return math.sqrt(speed2), err, leg_max
+
+    def _record_last(self, t, pos, quat, vel, rp, rv, err, phase, leg_index) -> None:
+        """Keep the state that tripped the guard in the telemetry."""
+        self.telemetry.record(self.physics_steps * self.dt_s, pos, quat, vel, rp, rv, self.vehicle.thrusts, err,
+                              phase, leg_index)
+
+
+def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0, 0.0)) -> list[Waypoint]:
+    """Boustrophedon grid of nx x ny waypoints (rows along x, alternating direction)."""
+    if nx < 1 or ny < 1 or not (spacing_m > 0) or not (altitude_m > 0):
+        raise ValueError(f"lawnmower needs nx, ny >= 1 and spacing, altitude > 0, got {nx}, {ny}, "
+                         f"{spacing_m}, {altitude_m}")
+    out = []
+    for j in range(ny):
+        cols = range(nx) if j % 2 == 0 else range(nx - 1, -1, -1)
+        for i in cols:
+            out.append(Waypoint(origin[0] + i * spacing_m, origin[1] + j * spacing_m, altitude_m))
+    return out
+
+
+def benchmark_flight(nx: int = 10, ny: int = 10, spacing_m: float = 5.0, altitude_m: float = 10.0) -> dict:
+    """Fly a lawnmower (default 100 waypoints, 5 m apart, 10 m altitude) and time it.
+
+    Returns physics_steps_per_s (wall), flight_rtf (simulated s per wall s), the step count,
+    simulated and wall seconds, tracking statistics and the flown-vs-Ruckig margins.
+    """
+    sim = FlightSim(home=(0.0, 0.0))
+    try:
+        wps = lawnmower(nx, ny, spacing_m, altitude_m)
+        t_wall = time.perf_counter()
+        results = [sim.fly_to(wp) for wp in wps]
+        wall = time.perf_counter() - t_wall
+        stats = sim.telemetry.tracking_stats("flight")
+        margins = [r.flown_s - r.ruckig_duration_s for r in results]
+        return {
+            "waypoints": len(wps),
+            "physics_steps": sim.physics_steps,
+            "sim_s": sim.time_s,
+            "wall_s": wall,
+            "physics_steps_per_s": sim.physics_steps / wall,
+            "flight_rtf": sim.time_s / wall,
+            "tracking_median_m": stats["median_m"],
+            "tracking_p95_m": stats["p95_m"],
+            "tracking_max_m": sim.max_tracking_error_m,
+            "settle_margin_mean_s": sum(margins) / len(margins),
+            "settle_margin_max_s": max(margins),
+            "ruckig_total_s": sum(r.ruckig_duration_s for r in results),
+            "analytic_total_s": sum(r.analytic_s for r in results),
+            "max_capture_speed_mps": max(r.capture_speed_mps for r in results),
+        }
+    finally:
+        sim.close()

@@ -1,0 +1,228 @@
+"""The quadrotor as a PyBullet rigid body moved only by its four rotors.
+
+Physics (applied every physics step, the caller steps the world):
+- each rotor's produced thrust follows its command through a first-order lag (motor time
+  constant) and is saturated to [rotor_thrust_min_n, rotor_thrust_max_n];
+- each thrust acts along the body z axis at the rotor's position (applyExternalForce,
+  LINK_FRAME), so roll and pitch torques come from the lever arms, not from a shortcut;
+- the rotors' drag torques (k_m / k_f times the thrust, sign by spin direction) yaw the body;
+- a linear aerodynamic drag, anisotropic in the body frame, opposes the velocity.
+
+Body frame: x forward, y left, z up, origin at the centre of mass.  Yaw 0 = body x along
+world east, which is also the camera's yaw convention (sim/camera.py).
+Parameters live in assets/quadrotor.json (each with its unit and reasoning).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pybullet as p
+
+ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
+DEFAULT_PARAMS_PATH = ASSETS_DIR / "quadrotor.json"
+DEFAULT_URDF_PATH = ASSETS_DIR / "quadrotor.urdf"
+PHYSICS_DT_S = 1.0 / 240.0
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical parameters of the quadrotor (see assets/quadrotor.json for units and sources)."""
+
+    mass_kg: float = 2.0
+    arm_length_m: float = 0.25
+    rotor_height_m: float = 0.05
+    inertia_kg_m2: tuple[float, float, float] = (0.0225, 0.0225, 0.038)
+    rotor_thrust_coefficient: float = 1.42e-5
+    rotor_drag_coefficient: float = 2.36e-7
+    rotor_speed_max_rad_s: float = 831.0
+    rotor_thrust_min_n: float = 0.0
+    motor_time_constant_s: float = 0.03
+    rotor_spin: tuple[int, int, int, int] = (1, 1, -1, -1)
+    rotor_angles_deg: tuple[float, float, float, float] = (-45.0, 135.0, 45.0, -135.0)
+    linear_drag_n_per_mps: tuple[float, float, float] = (0.5, 0.5, 0.3)
+    landing_gear_height_m: float = 0.12
+    gravity_mps2: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "arm_length_m", "rotor_thrust_coefficient", "rotor_drag_coefficient",
+                     "rotor_speed_max_rad_s", "motor_time_constant_s", "landing_gear_height_m", "gravity_mps2"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"VehicleParams.{name} must be a finite number > 0, got {value!r}")
+        if len(self.inertia_kg_m2) != 3 or any(not (v > 0) for v in self.inertia_kg_m2):
+            raise ValueError(f"VehicleParams.inertia_kg_m2 must be 3 positive values, got {self.inertia_kg_m2!r}")
+        if len(self.rotor_spin) != 4 or any(s not in (1, -1) for s in self.rotor_spin) or sum(self.rotor_spin) != 0:
+            raise ValueError(f"VehicleParams.rotor_spin must be four of +1/-1 summing to 0, got {self.rotor_spin!r}")
+        if len(self.rotor_angles_deg) != 4:
+            raise ValueError(f"VehicleParams.rotor_angles_deg must have 4 angles, got {self.rotor_angles_deg!r}")
+        if len(self.linear_drag_n_per_mps) != 3 or any(v < 0 for v in self.linear_drag_n_per_mps):
+            raise ValueError(
+                f"VehicleParams.linear_drag_n_per_mps must be 3 values >= 0, got {self.linear_drag_n_per_mps!r}")
+        if not (0.0 <= self.rotor_thrust_min_n < self.rotor_thrust_max_n):
+            raise ValueError(
+                f"VehicleParams.rotor_thrust_min_n must be in [0, max thrust {self.rotor_thrust_max_n:.2f} N), "
+                f"got {self.rotor_thrust_min_n!r}")
+        if self.thrust_to_weight <= 1.0:
+            raise ValueError(f"VehicleParams: thrust-to-weight {self.thrust_to_weight:.2f} <= 1, the vehicle cannot hover")
+
+    @property
+    def rotor_thrust_max_n(self) -> float:
+        """Saturation thrust of one rotor: k_f * omega_max^2."""
+        return self.rotor_thrust_coefficient * self.rotor_speed_max_rad_s ** 2
+
+    @property
+    def drag_to_thrust_m(self) -> float:
+        """k_m / k_f: rotor reaction torque per newton of thrust."""
+        return self.rotor_drag_coefficient / self.rotor_thrust_coefficient
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * self.gravity_mps2
+
+    @property
+    def thrust_to_weight(self) -> float:
+        return 4.0 * self.rotor_thrust_max_n / self.weight_n
+
+    @property
+    def rotor_positions(self) -> tuple[tuple[float, float, float], ...]:
+        """Rotor hub positions in the body frame (x forward, y left, z up), in rotor order."""
+        out = []
+        for a in self.rotor_angles_deg:
+            r = math.radians(a)
+            out.append((self.arm_length_m * math.cos(r), self.arm_length_m * math.sin(r), self.rotor_height_m))
+        return tuple(out)
+
+    @classmethod
+    def from_json(cls, path: str | Path = DEFAULT_PARAMS_PATH) -> "VehicleParams":
+        """Load the {name: {value, unit, why}} parameter file; unknown names are an error."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"vehicle parameter file not found: {path}")
+        try:
+            raw = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+        known = set(cls.__dataclass_fields__)
+        kwargs = {}
+        for name, entry in raw.items():
+            if name.startswith("_"):
+                continue
+            if name not in known:
+                raise ValueError(f"{path}: unknown vehicle parameter {name!r} (expected one of {sorted(known)})")
+            if not isinstance(entry, dict) or "value" not in entry:
+                raise ValueError(f"{path}: parameter {name!r} must be an object with a 'value', got {entry!r}")
+            value = entry["value"]
+            kwargs[name] = tuple(value) if isinstance(value, list) else value
+        return cls(**kwargs)
+
+
+def default_params() -> VehicleParams:
+    """The parameters in assets/quadrotor.json."""
+    return VehicleParams.from_json(DEFAULT_PARAMS_PATH)
+
+
+def rotation_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[float, ...]:
+    """Row-major 3x3 rotation matrix (body to world) from a unit quaternion (x, y, z, w)."""
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return (
+        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
+    )
+
+
+def yaw_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> float:
+    """Heading of the body x axis (ZYX Euler yaw), radians in (-pi, pi]."""
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+class Quadrotor:
+    """One quadrotor body in a PyBullet client, driven by per-rotor thrust commands."""
+
+    def __init__(self, client: int, params: VehicleParams | None = None, position: tuple[float, float] = (0.0, 0.0),
+                 yaw: float = 0.0, urdf_path: str | Path = DEFAULT_URDF_PATH, dt_s: float = PHYSICS_DT_S) -> None:
+        urdf_path = Path(urdf_path)
+        if not urdf_path.is_file():
+            raise FileNotFoundError(f"quadrotor URDF not found: {urdf_path}")
+        if not (dt_s > 0):
+            raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+        self.client = int(client)
+        self.params = params if params is not None else default_params()
+        self.dt_s = float(dt_s)
+        pr = self.params
+        z0 = pr.landing_gear_height_m
+        quat = p.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
+        self.body = p.loadURDF(str(urdf_path), (float(position[0]), float(position[1]), z0), quat,
+                               physicsClientId=self.client)
+        # The JSON is authoritative; PyBullet's default damping (0.04) would add unmodelled drag.
+        p.changeDynamics(self.body, -1, mass=pr.mass_kg, localInertiaDiagonal=list(pr.inertia_kg_m2),
+                         linearDamping=0.0, angularDamping=0.0, lateralFriction=0.8,
+                         physicsClientId=self.client)
+        self.rotor_positions = pr.rotor_positions
+        self.thrust_min = pr.rotor_thrust_min_n
+        self.thrust_max = pr.rotor_thrust_max_n
+        # Exact discretisation of the first-order motor lag over one physics step.
+        self.lag_alpha = 1.0 - math.exp(-self.dt_s / pr.motor_time_constant_s)
+        self.yaw_torque_per_n = tuple(-s * pr.drag_to_thrust_m for s in pr.rotor_spin)
+        self.drag = tuple(float(c) for c in pr.linear_drag_n_per_mps)
+        self.thrusts = [0.0, 0.0, 0.0, 0.0]  # produced thrust of each rotor, N
+        self._force = p.applyExternalForce
+        self._torque = p.applyExternalTorque
+        self._link_frame = p.LINK_FRAME
+        self._world_frame = p.WORLD_FRAME
+
+    def read_state(self) -> tuple[tuple[float, float, float], tuple[float, float, float, float],
+                                  tuple[float, float, float], tuple[float, float, float]]:
+        """(position, quaternion xyzw, linear velocity, angular velocity), all in the world frame."""
+        pos, quat = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        vel, omega = p.getBaseVelocity(self.body, physicsClientId=self.client)
+        return pos, quat, vel, omega
+
+    def reset(self, position: tuple[float, float, float], yaw: float = 0.0) -> None:
+        """Place the body at rest (used by tests); motors off."""
+        quat = p.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
+        p.resetBasePositionAndOrientation(self.body, position, quat, physicsClientId=self.client)
+        p.resetBaseVelocity(self.body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self.client)
+        self.thrusts[:] = [0.0, 0.0, 0.0, 0.0]
+
+    def apply(self, commands, quat, vel) -> None:
+        """Advance the motors one step towards `commands` (N) and apply rotor and drag loads.
+
+        Must be called before every physics step: PyBullet clears external forces after each.
+        `quat` and `vel` are the current orientation and world velocity (from read_state).
+        """
+        thrusts = self.thrusts
+        alpha = self.lag_alpha
+        lo, hi = self.thrust_min, self.thrust_max
+        body, cid, lf = self.body, self.client, self._link_frame
+        force = self._force
+        yaw_torque = 0.0
+        ktau = self.yaw_torque_per_n
+        rpos = self.rotor_positions
+        for i in range(4):
+            f = thrusts[i] + alpha * (commands[i] - thrusts[i])
+            if f < lo:
+                f = lo
+            elif f > hi:
+                f = hi
+            thrusts[i] = f
+            yaw_torque += ktau[i] * f
+            force(body, -1, (0.0, 0.0, f), rpos[i], lf, physicsClientId=cid)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        vx, vy, vz = vel
+        # Body-frame velocity -> body-frame drag, applied at the CoM in the link frame.
+        cx, cy, cz = self.drag
+        force(body, -1, (-cx * (r00 * vx + r10 * vy + r20 * vz), -cy * (r01 * vx + r11 * vy + r21 * vz),
+                         -cz * (r02 * vx + r12 * vy + r22 * vz)), (0.0, 0.0, 0.0), lf, physicsClientId=cid)
+        # World-frame torque about the body z axis (LINK_FRAME torques on a base are unreliable
+        # across PyBullet versions, so rotate it ourselves).
+        self._torque(body, -1, (yaw_torque * r02, yaw_torque * r12, yaw_torque * r22), self._world_frame,
+                     physicsClientId=cid)
+
+    def remove(self) -> None:
+        p.removeBody(self.body, physicsClientId=self.client)
