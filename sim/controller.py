@@ -151,6 +151,12 @@ class SE3Controller:
         self.tan_tilt = math.tan(math.radians(g.max_tilt_deg))
         self.min_fz = g.min_thrust_fraction * params.weight_n
         self.last_thrust = 0.0
+        # Gains copied to plain attributes: read once per step without dataclass indirection.
+        self._kx, self._kv = float(g.k_position), float(g.k_velocity)
+        self._kr, self._kw = float(g.k_attitude), float(g.k_rate)
+        self._kry, self._kwy = float(g.k_attitude_yaw), float(g.k_rate_yaw)
+        self._jerk_ff = bool(g.jerk_feedforward)
+        self._mix = self.mixer.mix
 
     def compute(self, pos, quat, vel, omega, ref_pos, ref_vel, ref_acc, ref_jerk, yaw_d: float,
                 yaw_rate_d: float, out: list) -> None:
@@ -159,9 +165,8 @@ class SE3Controller:
         pos, vel, omega: world frame (PyBullet's base velocity convention); quat: xyzw.
         ref_*: 3-sequences in the world frame; yaw_d in rad, yaw_rate_d in rad/s.
         """
-        g = self.gains
         m = self.m
-        kx, kv = g.k_position, g.k_velocity
+        kx, kv = self._kx, self._kv
         # Desired force in the world frame.
         fx = m * (ref_acc[0] - kx * (pos[0] - ref_pos[0]) - kv * (vel[0] - ref_vel[0])) + self.drag_xy * ref_vel[0]
         fy = m * (ref_acc[1] - kx * (pos[1] - ref_pos[1]) - kv * (vel[1] - ref_vel[1])) + self.drag_xy * ref_vel[1]
@@ -203,7 +208,7 @@ class SE3Controller:
         erz = 0.5 * (e10 - e01)
 
         # Desired body rate (in the desired frame) from the jerk: d(b3d)/dt.
-        if g.jerk_feedforward:
+        if self._jerk_ff:
             jx, jy, jz = m * ref_jerk[0], m * ref_jerk[1], m * ref_jerk[2]
             if fh >= fh_max and fh > 0.0:
                 jx = jy = 0.0  # clipped: the reference is not followed anyway
@@ -225,9 +230,9 @@ class SE3Controller:
         ewz = wz - (e02 * wdx + e12 * wdy + e22 * wdz)
 
         jxx, jyy, jzz = self.jx, self.jy, self.jz
-        kr, kw = g.k_attitude, g.k_rate
+        kr, kw = self._kr, self._kw
         mx = jxx * (-kr * erx - kw * ewx) + (wy * jzz * wz - wz * jyy * wy)
         my = jyy * (-kr * ery - kw * ewy) + (wz * jxx * wx - wx * jzz * wz)
-        mz = jzz * (-g.k_attitude_yaw * erz - g.k_rate_yaw * ewz) + (wx * jyy * wy - wy * jxx * wx)
+        mz = jzz * (-self._kry * erz - self._kwy * ewz) + (wx * jyy * wy - wy * jxx * wx)
         self.last_thrust = thrust
-        self.mixer.mix(thrust, mx, my, mz, out)
+        self._mix(thrust, mx, my, mz, out)

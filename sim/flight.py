@@ -260,6 +260,8 @@ class FlightSim:
         jerk = [0.0, 0.0, 0.0]
         leg_max = 0.0
         n = 0
+        k = self.physics_steps
+        next_sample = k + (-k) % every
         err = speed2 = 0.0
         while True:
             t = n * dt
@@ -281,17 +283,17 @@ class FlightSim:
             if not airborne and pz > min_alt and motors_on:
                 airborne = self.airborne = True
             if not (err <= max_err_bound):  # also catches NaN
-                self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
-                self._diverge(f"tracking error {err:.2f} m exceeds {max_err_bound:.2f} m at "
-                              f"({px:.2f}, {py:.2f}, {pz:.2f}), reference ({rp[0]:.2f}, {rp[1]:.2f}, {rp[2]:.2f})")
+                self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                           f"tracking error {err:.2f} m exceeds {max_err_bound:.2f} m at "
+                           f"({px:.2f}, {py:.2f}, {pz:.2f}), reference ({rp[0]:.2f}, {rp[1]:.2f}, {rp[2]:.2f})")
             if tilt_cos < cos_tilt:
-                self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
-                self._diverge(f"tilt {math.degrees(math.acos(max(-1.0, min(1.0, tilt_cos)))):.1f} deg exceeds "
-                              f"{cfg.max_tilt_deg:.1f} deg at ({px:.2f}, {py:.2f}, {pz:.2f})")
+                self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                           f"tilt {math.degrees(math.acos(max(-1.0, min(1.0, tilt_cos)))):.1f} deg exceeds "
+                           f"{cfg.max_tilt_deg:.1f} deg at ({px:.2f}, {py:.2f}, {pz:.2f})")
             if airborne and pz < min_alt:
-                self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
-                self._diverge(f"altitude {pz:.2f} m below the {min_alt:.2f} m floor outside take-off "
-                              f"at ({px:.2f}, {py:.2f})")
+                self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                           f"altitude {pz:.2f} m below the {min_alt:.2f} m floor outside take-off "
+                           f"at ({px:.2f}, {py:.2f})")
             # --- reached / done
             if settle:
                 if t >= end_s:
@@ -301,10 +303,10 @@ class FlightSim:
                         err = math.sqrt(dx * dx + dy * dy + dz * dz)
                         break
                 if n >= max_steps:
-                    self._record_last(t, pos, quat, vel, rp, rv, err, phase, leg_index)
-                    self._diverge(f"waypoint ({tx:.2f}, {ty:.2f}, {tz:.2f}) not reached within "
-                                  f"{cfg.settle_timeout_s:.1f} s after its {end_s:.2f} s reference "
-                                  f"(at ({px:.2f}, {py:.2f}, {pz:.2f}))")
+                    self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                               f"waypoint ({tx:.2f}, {ty:.2f}, {tz:.2f}) not reached within "
+                               f"{cfg.settle_timeout_s:.1f} s after its {end_s:.2f} s reference "
+                               f"(at ({px:.2f}, {py:.2f}, {pz:.2f}))")
             elif n >= steps:
                 dx, dy, dz = px - tx, py - ty, pz - tz
                 speed2 = vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2]
@@ -318,20 +320,23 @@ class FlightSim:
                 ax_prev, ay_prev, az_prev = ra[0], ra[1], ra[2]
                 compute(pos, quat, vel, omega, rp, rv, ra, jerk, yaw_d, yaw_rate_d, cmd)
             apply(cmd, quat, vel)
-            if self.physics_steps % every == 0:
-                record(self.physics_steps * dt, pos, quat, vel, rp, rv, thrusts, err,
+            if k == next_sample:
+                record(k * dt, pos, quat, vel, rp, rv, thrusts, err,
                        phase if motors_on else PHASE_CODES["ground"], leg_index)
+                next_sample += every
             step_sim(physicsClientId=cid)
-            self.physics_steps += 1
+            k += 1
             n += 1
+        self.physics_steps = k
         if leg_max > self.max_tracking_error_m:
             self.max_tracking_error_m = leg_max
         return math.sqrt(speed2), err, leg_max
 
-    def _record_last(self, t, pos, quat, vel, rp, rv, err, phase, leg_index) -> None:
-        """Keep the state that tripped the guard in the telemetry."""
-        self.telemetry.record(self.physics_steps * self.dt_s, pos, quat, vel, rp, rv, self.vehicle.thrusts, err,
-                              phase, leg_index)
+    def _trip(self, k: int, pos, quat, vel, rp, rv, err, phase, leg_index, reason: str) -> None:
+        """Keep the state that tripped the guard in the telemetry, then raise FlightDiverged."""
+        self.physics_steps = k
+        self.telemetry.record(k * self.dt_s, pos, quat, vel, rp, rv, self.vehicle.thrusts, err, phase, leg_index)
+        self._diverge(reason)
 
 
 def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0, 0.0)) -> list[Waypoint]:
