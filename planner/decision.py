@@ -64,6 +64,7 @@ from typing import Callable, Sequence
 import numpy as np
 import scipy.optimize
 from sklearn.exceptions import ConvergenceWarning
+from threadpoolctl import threadpool_limits
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
 
@@ -143,6 +144,12 @@ def fit_gp(
         raise ValueError("fit_gp: need at least one observation, got none")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         raise ValueError("fit_gp: observations must be finite")
+    # small matrices: one BLAS thread is faster, and immune to spinning threads on a busy machine
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit_gp_1d(x, y, max_points, hyper_points, n_restarts_optimizer, random_state, kernel)
+
+
+def _fit_gp_1d(x, y, max_points, hyper_points, n_restarts_optimizer, random_state, kernel) -> GaussianProcessRegressor:
     hyper = subsample_indices(x.size, hyper_points)
     learner = GaussianProcessRegressor(
         kernel=kernel if kernel is not None else make_kernel(x[hyper]),
@@ -258,6 +265,10 @@ class GPDecisionRule:
         self._tabulate()
 
     def _tabulate(self) -> None:
+        with threadpool_limits(limits=1, user_api="blas"):
+            self._tabulate_unlimited()
+
+    def _tabulate_unlimited(self) -> None:
         dh = self.h_max - np.array(self.candidates)
         self.rho_mean = self._o_gp.predict(dh[:, None])
         dsig = self.rho_mean[:, None] * self.sigma_grid[None, :]
