@@ -87,7 +87,7 @@ class Mixer:
         self.c_yaw = tuple(float(v) for v in inv[:, 3])
         self.lo = params.rotor_thrust_min_n
         self.hi = params.rotor_thrust_max_n
-        self.saturated_steps = 0
+        self.saturated_steps = 0  # calls where the request did not fit (any priority level)
         self._u = [0.0, 0.0, 0.0, 0.0]
 
     def mix(self, thrust: float, mx: float, my: float, mz: float, out: list) -> None:
@@ -104,8 +104,8 @@ class Mixer:
                 umax = v
             if v < umin:
                 umin = v
-        if umax > hi or umin < lo:
-            self.saturated_steps += 1
+        saturated = umax > hi or umin < lo
+        if saturated:
             span = umax - umin
             if span > hi - lo:
                 # Roll/pitch spread alone exceeds the range: scale it and centre it.
@@ -130,6 +130,8 @@ class Mixer:
                 s_yaw = room
         if s_yaw < 0.0:
             s_yaw = 0.0
+        if saturated or s_yaw < 1.0:
+            self.saturated_steps += 1
         for i in range(4):
             out[i] = u[i] + s_yaw * cy[i] * mz
 
