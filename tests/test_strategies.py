@@ -1,0 +1,182 @@
+import math
+
+import numpy as np
+import pytest
+
+from planner.altitudes import altitude_levels
+from planner.coverage import Rect, field_lawnmower, footprint_rect
+from planner.decision import Decision
+from planner.initialisation import InitialisationData, initialise
+from planner.strategies import (
+    GPStrategy,
+    LawnmowerStrategy,
+    LinearStrategy,
+    make_strategy,
+)
+from sim.camera import CameraModel
+
+CAM = CameraModel()
+LEVELS = altitude_levels(CAM)  # 1.0 ... 3.0 cm/px
+W, H = 60.0, 45.0  # 5 x 5 regions at h_max (14.4 m x 10.8 m footprints)
+
+
+def vegetation(x, y):
+    """Made-up vegetation density: dense in the east, sparse in the west."""
+    return float(np.clip(0.05 + 0.6 * x / W + 0.05 * math.sin(y), 0.0, 1.0))
+
+
+class FakeObserve:
+    """Fake renderer+segmenter: a coarser GSD misses vegetation and loses accuracy where there is more of it."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, waypoints, gsd_m):
+        self.calls.append((list(waypoints), gsd_m))
+        rects = [footprint_rect(CAM, w) for w in waypoints]
+        cx = float(np.mean([r.centre[0] for r in rects]))
+        cy = float(np.mean([r.centre[1] for r in rects]))
+        true = vegetation(cx, cy)
+        g = gsd_m * 100.0
+        sigma = true * (1.0 - 0.1 * (g - 1.0))
+        miou = 0.9 - 0.2 * true * (g - 1.0) / 2.0
+        return sigma, miou
+
+
+def descent_time(h):
+    return 15.0 + 400.0 / h
+
+
+@pytest.fixture(scope="module")
+def init_data():
+    return initialise(LEVELS, W, H, FakeObserve(), meta={"field": "fake"})
+
+
+def test_initialise_orchestration(init_data):
+    obs = FakeObserve()
+    progress = []
+    data = initialise(LEVELS, W, H, obs, progress=lambda d, t: progress.append((d, t)))
+    plan = field_lawnmower(CAM, W, H, LEVELS.h_max)
+    assert len(data.regions) == len(plan) == 25
+    assert progress[-1] == (25, 25)
+    assert len(obs.calls) == 25 * len(LEVELS)
+    # per region: the h_max waypoint itself, then descent plans covering its footprint at each lower level
+    first = obs.calls[: len(LEVELS)]
+    gsds = sorted(g for _, g in first)
+    assert gsds == pytest.approx([g / 100 for g in LEVELS.gsd_cm])
+    for wps, g in first:
+        if g == pytest.approx(LEVELS.gsd_max_m):
+            assert wps == [plan[0]]
+        else:
+            assert all(w.z == pytest.approx(CAM.altitude_for_gsd(g)) for w in wps)
+            parent = footprint_rect(CAM, plan[0])
+            assert all(footprint_rect(CAM, w).intersection(parent) is not None for w in wps)
+    o, i = data.o_rows(), data.i_rows()
+    assert o.shape == (25 * 4, 3) and i.shape == (25 * 4, 2)
+    r = data.regions[0]
+    assert o[0].tolist() == pytest.approx([r.sigma[-1] - r.sigma[0], LEVELS.h_max - LEVELS.h_min, r.sigma[-1]])
+    assert i[0].tolist() == pytest.approx([r.sigma[-1] - r.sigma[0], r.miou[-1] - r.miou[0]])
+    assert data.meta["field_width_m"] == W
+    assert init_data.meta["field"] == "fake"
+
+
+def test_initialise_json_round_trip(init_data, tmp_path):
+    data = InitialisationData(
+        init_data.gsd_levels_cm,
+        init_data.altitudes_m,
+        init_data.regions[:2]
+        + [type(init_data.regions[0])(99, 1.0, 2.0, init_data.altitudes_m, (0.0,) * 5, (float("nan"),) * 5)],
+        init_data.meta,
+    )
+    back = InitialisationData.from_json(data.to_json())
+    assert back.regions[:2] == data.regions[:2]
+    assert all(math.isnan(m) for m in back.regions[2].miou)
+    assert back.i_rows().shape == (8, 2)  # the NaN region gives no I rows
+    assert back.o_rows().shape == (12, 3)
+    path = tmp_path / "init.json"
+    data.save(path)
+    assert InitialisationData.load(path).altitudes_m == data.altitudes_m
+    with pytest.raises(FileNotFoundError):
+        InitialisationData.load(tmp_path / "missing.json")
+    with pytest.raises(ValueError, match="not a valid"):
+        InitialisationData.from_json('{"format_version": 1}')
+
+
+def test_initialise_rejects_bad_observe():
+    with pytest.raises(ValueError, match="sigma"):
+        initialise(LEVELS, W, H, lambda wps, g: (1.5, 0.5))
+    with pytest.raises(ValueError, match="sigma, miou"):
+        initialise(LEVELS, W, H, lambda wps, g: 0.5)
+    with pytest.raises(ValueError, match="two GSD levels"):
+        initialise(altitude_levels(CAM, [3.0]), W, H, lambda wps, g: (0.5, 0.5))
+
+
+def test_make_strategy_names_and_errors(init_data):
+    kw = dict(levels=LEVELS, init_data=init_data, descent_time_s=descent_time)
+    assert isinstance(make_strategy("lawnmower"), LawnmowerStrategy)
+    adaptive = make_strategy("adaptive", **kw)
+    frozen = make_strategy("non_adaptive", **kw)
+    assert isinstance(adaptive, GPStrategy) and adaptive.name == "adaptive" and not adaptive.rule.frozen
+    assert frozen.name == "non-adaptive" and frozen.rule.frozen
+    assert isinstance(make_strategy("linear", **kw), LinearStrategy)
+    with pytest.raises(ValueError, match="unknown strategy 'zigzag'"):
+        make_strategy("zigzag", **kw)
+    with pytest.raises(ValueError, match="needs levels"):
+        make_strategy("adaptive")
+    with pytest.raises(ValueError, match="altitudes"):
+        make_strategy("adaptive", levels=altitude_levels(CAM, [1.0, 2.0, 3.0]), init_data=init_data,
+                      descent_time_s=descent_time)
+
+
+def test_lawnmower_never_descends():
+    s = LawnmowerStrategy()
+    assert all(not s.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 11))
+    assert s.observe_descent(0.3, 0.4, LEVELS.h_max, LEVELS.h_min) is False
+
+
+def test_adaptive_descends_where_vegetation_is_dense(init_data):
+    s = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time)
+    sparse, dense = s.decide(0.05, LEVELS.h_max), s.decide(0.6, LEVELS.h_max)
+    assert not sparse.descend
+    assert dense.descend and dense.altitude_m in LEVELS.altitudes_m[:-1]
+    assert s.decide(0.0, LEVELS.h_max) == Decision(False, None, s.decide(0.0, LEVELS.h_max).details)
+    # a user price of time overrides the field-derived one
+    cheap = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time,
+                          time_price_per_s=0.0)
+    n_cheap = sum(cheap.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 51))
+    n_default = sum(s.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 51))
+    assert n_cheap > n_default
+
+
+def test_adaptive_learns_online_non_adaptive_does_not(init_data):
+    kw = dict(levels=LEVELS, init_data=init_data, descent_time_s=descent_time)
+    adaptive, frozen = make_strategy("adaptive", **kw), make_strategy("non-adaptive", **kw)
+    grid = np.linspace(0, 1, 51)
+    before = [adaptive.decide(float(v), LEVELS.h_max).descend for v in grid]
+    frozen_before = [frozen.decide(float(v), LEVELS.h_max).altitude_m for v in grid]
+    for k in range(12):
+        s = 0.3 + 0.03 * k
+        h = LEVELS.altitudes_m[k % 4]
+        assert adaptive.observe_descent(s, s, LEVELS.h_max, h) is True  # descents reveal nothing
+        assert frozen.observe_descent(s, s, LEVELS.h_max, h) is False
+    after = [adaptive.decide(float(v), LEVELS.h_max).descend for v in grid]
+    assert sum(after) < sum(before)
+    assert [frozen.decide(float(v), LEVELS.h_max).altitude_m for v in grid] == frozen_before
+
+
+def test_linear_strategy(init_data):
+    lin = make_strategy("linear", levels=LEVELS, init_data=init_data, descent_time_s=descent_time,
+                        time_price_per_s=3e-4)
+    assert lin.slope_m < 0  # denser vegetation -> lower best altitude on the fake field
+    hs = [lin.altitude(float(v)) for v in np.linspace(0, 1, 21)]
+    assert all(LEVELS.h_min <= h <= LEVELS.h_max for h in hs)
+    assert hs == sorted(hs, reverse=True)
+    d = lin.decide(0.9, LEVELS.h_max)
+    assert d.descend and LEVELS.h_min <= d.altitude_m < LEVELS.h_max - lin.epsilon_m
+    # a continuous altitude, not necessarily a level
+    mid = LinearStrategy(20.0, -10.0, LEVELS.h_min, LEVELS.h_max)
+    assert mid.decide(0.5, LEVELS.h_max).altitude_m == pytest.approx(15.0)
+    assert not mid.decide(0.0, LEVELS.h_max).descend  # clipped to h_max
+    assert lin.observe_descent(0.3, 0.2, LEVELS.h_max, LEVELS.h_min) is False
+    with pytest.raises(ValueError):
+        lin.decide(0.5, 99.0)
