@@ -57,6 +57,7 @@ sigma grid, so a decision is an interpolation.
 from __future__ import annotations
 
 import math
+import numbers
 import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -304,7 +305,7 @@ class GPDecisionRule:
         return sigma * self.rho_mean
 
     def decide(self, sigma: float, h_max: float) -> Decision:
-        if not (isinstance(sigma, (int, float, np.floating)) and 0.0 <= float(sigma) <= 1.0):
+        if not (isinstance(sigma, numbers.Real) and 0.0 <= float(sigma) <= 1.0):
             raise ValueError(f"sigma must be a vegetation ratio in [0, 1], got {sigma!r}")
         self._check_h_max(h_max)
         sigma = float(sigma)

@@ -11,6 +11,7 @@ initialisation) and "linear" (h' continuous and linear in sigma, fitted on the i
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Callable, Protocol
 
 import numpy as np
@@ -31,7 +32,7 @@ class Strategy(Protocol):
 
 
 def _check_sigma(sigma: float) -> float:
-    if not (isinstance(sigma, (int, float, np.floating)) and 0.0 <= float(sigma) <= 1.0):
+    if not (isinstance(sigma, numbers.Real) and 0.0 <= float(sigma) <= 1.0):
         raise ValueError(f"sigma must be a vegetation ratio in [0, 1], got {sigma!r}")
     return float(sigma)
 
