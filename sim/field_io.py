@@ -1,0 +1,436 @@
+"""Loading and saving fields: the project's field folder, WeedMap orthomosaics, field specs.
+
+Field folder (the project's own format)::
+
+    <dir>/field.json   {"name", "gsd_m", "classes", "source", "license", ...}
+    <dir>/rgb.png | rgb.jpg | rgb.jpeg
+    <dir>/labels.png   uint8, 0 soil, 1 crop, 2 weed, 255 ignore
+
+WeedMap orthomosaic (Sa et al., Remote Sensing 2018)::
+
+    <root>/Orthomosaic/RedEdge/00X/composite-png/RGB.png
+    <root>/Orthomosaic/RedEdge/00X/groundtruth/*_GroundTruth_color.png   (black soil, green crop, red weed)
+                                             or *_GroundTruth_iMap.png    (indexed 0, 1, 2)
+
+Image sizes are read from the file header (PNG IHDR, JPEG SOF) before decoding, so an image too
+large to hold is refused with a clear error instead of exhausting memory.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import struct
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sim.field import CLASS_NAMES, CROP, IGNORE, SOIL, WEED, Field
+
+# The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
+# flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.
+# use 1.0 cm/px as their finest lawnmower GSD, which the orthomosaic must resolve.  (The raw
+# pinhole value at 10 m, 4.8 mm sensor / 5.5 mm lens / 1280 px, is 6.8 mm/px; the published
+# mosaics are resampled coarser.)  Override with gsd_m= when a better value is known.
+WEEDMAP_DEFAULT_GSD_M = 0.010
+DEFAULT_FIELD_SPEC = "synthetic:0"
+MAX_IMAGE_PIXELS = 2**30  # OpenCV's own decode limit (CV_IO_MAX_IMAGE_PIXELS default)
+RGB_NAMES = ("rgb.png", "rgb.jpg", "rgb.jpeg")
+VALID_LABELS = (SOIL, CROP, WEED, IGNORE)
+WEEDMAP_COLOURS = {(0, 0, 0): SOIL, (0, 255, 0): CROP, (255, 0, 0): WEED}
+
+
+@dataclass(frozen=True)
+class ImageHeader:
+    """What an image file's header says: size, channel count and bit depth."""
+
+    width: int
+    height: int
+    channels: int
+    bit_depth: int
+    format: str
+
+
+# --------------------------------------------------------------------------------------------
+# headers
+
+
+_PNG_SIG = b"\x89PNG\r\n\x1a\n"
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # colour type -> channels (3 = palette)
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def read_image_header(path: str | Path) -> ImageHeader:
+    """Width, height and channels of a PNG or JPEG from its header, without decoding pixels."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"image file not found: {path}")
+    with open(path, "rb") as fh:
+        head = fh.read(33)
+        if head.startswith(_PNG_SIG):
+            if len(head) < 33 or head[12:16] != b"IHDR":
+                raise ValueError(f"{path}: PNG without an IHDR chunk (truncated or corrupt file)")
+            w, h, depth, ctype = struct.unpack(">IIBB", head[16:26])
+            if ctype not in _PNG_CHANNELS:
+                raise ValueError(f"{path}: PNG with unknown colour type {ctype}")
+            return ImageHeader(w, h, _PNG_CHANNELS[ctype], depth, "png")
+        if head[:2] == b"\xff\xd8":
+            fh.seek(2)
+            return _jpeg_header(fh, path)
+    raise ValueError(f"{path}: not a PNG or JPEG file (unrecognised header)")
+
+
+def _jpeg_header(fh, path: Path) -> ImageHeader:
+    while True:
+        byte = fh.read(1)
+        if not byte:
+            break
+        if byte != b"\xff":
+            continue
+        marker = fh.read(1)
+        while marker == b"\xff":  # fill bytes
+            marker = fh.read(1)
+        if not marker:
+            break
+        m = marker[0]
+        if m in (0xD8, 0x01) or 0xD0 <= m <= 0xD7:  # no length field
+            continue
+        if m == 0xD9:  # end of image before any frame header
+            break
+        seg = fh.read(2)
+        if len(seg) < 2:
+            break
+        (length,) = struct.unpack(">H", seg)
+        if m in _JPEG_SOF:
+            body = fh.read(6)
+            if len(body) < 6:
+                break
+            depth, h, w, comps = struct.unpack(">BHHB", body)
+            return ImageHeader(w, h, comps, depth, "jpeg")
+        fh.seek(length - 2, os.SEEK_CUR)
+    raise ValueError(f"{path}: JPEG without a frame header (SOF); truncated or corrupt file")
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable from /proc/meminfo (None where it cannot be read)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def check_image_fits(path: str | Path, max_pixels: int = MAX_IMAGE_PIXELS, bytes_per_pixel: int = 8) -> ImageHeader:
+    """Refuse an image whose header promises more pixels than the limit or than memory can hold.
+
+    bytes_per_pixel: what holding it costs (decoded channels plus the copies made while loading).
+    """
+    hdr = read_image_header(path)
+    n = hdr.width * hdr.height
+    if hdr.width <= 0 or hdr.height <= 0:
+        raise ValueError(f"{path}: header says the image is {hdr.width} x {hdr.height} px")
+    if n > max_pixels:
+        raise ValueError(f"{path}: image is {hdr.width} x {hdr.height} = {n} px, above the limit of {max_pixels} px")
+    avail = available_memory_bytes()
+    if avail is not None and n * bytes_per_pixel > avail:
+        raise ValueError(
+            f"{path}: image is {hdr.width} x {hdr.height} px and needs about {n * bytes_per_pixel / 2**30:.1f} GiB "
+            f"to load, but only {avail / 2**30:.1f} GiB of memory is available"
+        )
+    return hdr
+
+
+def _imread(path: Path, flags: int, max_pixels: int, bytes_per_pixel: int) -> np.ndarray:
+    check_image_fits(path, max_pixels, bytes_per_pixel)
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise ValueError(f"{path}: could not be decoded (corrupt image?)")
+    return img
+
+
+def read_rgb(path: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
+    """An 8-bit RGB image as H x W x 3 uint8 (RGB order)."""
+    path = Path(path)
+    img = _imread(path, cv2.IMREAD_COLOR, max_pixels, 8)
+    return np.ascontiguousarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+
+
+# --------------------------------------------------------------------------------------------
+# field folder
+
+
+def _find_rgb(folder: Path) -> Path:
+    for name in RGB_NAMES:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"field folder {folder}: no RGB image (expected one of {', '.join(RGB_NAMES)})")
+
+
+def _check_labels(labels: np.ndarray, path: Path, allowed: tuple[int, ...] = VALID_LABELS) -> None:
+    present = np.flatnonzero(np.bincount(labels.reshape(-1), minlength=256))
+    bad = [int(v) for v in present if v not in allowed]
+    if bad:
+        raise ValueError(f"{path}: unknown label values {bad[:10]} (expected {list(allowed)}: 0 soil, 1 crop, 2 weed, 255 ignore)")
+
+
+def _check_sizes(rgb: np.ndarray, labels: np.ndarray, rgb_path: Path, label_path: Path) -> None:
+    if labels.shape != rgb.shape[:2]:
+        raise ValueError(
+            f"{label_path}: label image is {labels.shape[1]} x {labels.shape[0]} px but the RGB image "
+            f"{rgb_path.name} is {rgb.shape[1]} x {rgb.shape[0]} px; they must be the same size"
+        )
+
+
+def _check_gsd(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{where}: gsd_m must be a number > 0 (metres per pixel), got {value!r}")
+    return float(value)
+
+
+def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) -> Field:
+    """A field from the project's folder format (field.json, rgb.png/jpg, labels.png)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"field folder not found: {folder}")
+    meta_path = folder / "field.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"field folder {folder}: missing {meta_path.name}")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{meta_path}: expected a JSON object, got {type(meta).__name__}")
+    if "gsd_m" not in meta:
+        raise ValueError(f"{meta_path}: missing gsd_m (metres per pixel)")
+    gsd = _check_gsd(meta["gsd_m"], str(meta_path))
+    classes = _parse_classes(meta.get("classes"), meta_path)
+    rgb_path = _find_rgb(folder)
+    label_path = folder / "labels.png"
+    if not label_path.is_file():
+        raise FileNotFoundError(f"field folder {folder}: missing labels.png")
+    rgb_hdr, lab_hdr = check_image_fits(rgb_path, max_pixels, 8), check_image_fits(label_path, max_pixels, 2)
+    if (rgb_hdr.width, rgb_hdr.height) != (lab_hdr.width, lab_hdr.height):
+        raise ValueError(
+            f"{label_path}: label image is {lab_hdr.width} x {lab_hdr.height} px but {rgb_path.name} is "
+            f"{rgb_hdr.width} x {rgb_hdr.height} px; they must be the same size"
+        )
+    for key, value in (("width_px", rgb_hdr.width), ("height_px", rgb_hdr.height)):
+        if key in meta and meta[key] != value:
+            raise ValueError(f"{meta_path}: {key} = {meta[key]!r} but {rgb_path.name} is {value} px")
+    labels = _imread(label_path, cv2.IMREAD_UNCHANGED, max_pixels, 2)
+    if labels.ndim != 2 or labels.dtype != np.uint8:
+        raise ValueError(f"{label_path}: labels must be a single-channel 8-bit PNG, got shape {labels.shape} {labels.dtype}")
+    _check_labels(labels, label_path)
+    rgb = read_rgb(rgb_path, max_pixels)
+    _check_sizes(rgb, labels, rgb_path, label_path)
+    return Field(
+        name=str(meta.get("name", folder.name)), rgb=rgb, labels=labels, gsd_m=gsd, classes=classes,
+        source=str(meta.get("source", "")), license=str(meta.get("license", "")),
+    )
+
+
+def _parse_classes(value: object, meta_path: Path) -> dict:
+    if value is None:
+        return dict(CLASS_NAMES)
+    if not isinstance(value, dict):
+        raise ValueError(f"{meta_path}: classes must be an object like {{\"0\": \"soil\"}}, got {value!r}")
+    try:
+        return {int(k): str(v) for k, v in value.items()}
+    except ValueError:
+        raise ValueError(f"{meta_path}: class ids must be integers, got {list(value)}") from None
+
+
+def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False, extra_meta: dict | None = None) -> Path:
+    """Write `field` as a field folder (rgb.png lossless), atomically: temp folder, then rename."""
+    folder = Path(folder)
+    if folder.exists() and not overwrite:
+        raise FileExistsError(f"field folder already exists: {folder} (pass overwrite=True to replace it)")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
+    old = None
+    try:
+        meta = {
+            "name": field.name, "width_px": field.width_px, "height_px": field.height_px,
+            "size_m": [field.width_m, field.height_m], "gsd_m": field.gsd_m,
+            "classes": {str(k): v for k, v in field.classes.items()},
+            "source": field.source, "license": field.license, **(extra_meta or {}),
+        }
+        params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        if not cv2.imwrite(str(tmp / "rgb.png"), cv2.cvtColor(field.rgb, cv2.COLOR_RGB2BGR), params):
+            raise OSError(f"could not write {tmp / 'rgb.png'}")
+        if not cv2.imwrite(str(tmp / "labels.png"), field.labels, params):
+            raise OSError(f"could not write {tmp / 'labels.png'}")
+        (tmp / "field.json").write_text(json.dumps(meta, indent=2) + "\n")
+        if folder.exists():
+            old = folder.with_name(f".{folder.name}.old-{os.getpid()}")
+            os.replace(folder, old)
+        os.replace(tmp, folder)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and old.exists():
+            shutil.rmtree(old, ignore_errors=True)
+    return folder
+
+
+# --------------------------------------------------------------------------------------------
+# WeedMap
+
+
+def weedmap_field_dirs(root: str | Path) -> list[Path]:
+    """The WeedMap field folders (…/RedEdge/00X with composite-png/RGB.png) at or under `root`."""
+    root = Path(root)
+    if (root / "composite-png" / "RGB.png").is_file():
+        return [root]
+    for base in (root / "Orthomosaic" / "RedEdge", root / "RedEdge", root):
+        if base.is_dir():
+            found = sorted(p for p in base.iterdir() if (p / "composite-png" / "RGB.png").is_file())
+            if found:
+                return found
+    return []
+
+
+def is_weedmap(path: str | Path) -> bool:
+    return Path(path).is_dir() and bool(weedmap_field_dirs(path))
+
+
+def load_weedmap(
+    root: str | Path, field_id: str | None = None, gsd_m: float | None = None,
+    max_pixels: int = MAX_IMAGE_PIXELS, ignore_black_border: bool = True,
+) -> Field:
+    """A WeedMap RedEdge orthomosaic as a Field.
+
+    root: the dataset root, its Orthomosaic/RedEdge folder, or one field folder (…/00X).
+    field_id: which field (e.g. "003") when root holds several.
+    gsd_m: metres per pixel; default WEEDMAP_DEFAULT_GSD_M (see the note there).
+    ignore_black_border: the mosaics are rotated onto a black canvas; pixels that are pure black
+        in the RGB and soil in the labels are marked 255 (ignore) instead of soil.
+    """
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"WeedMap folder not found: {root}")
+    dirs = weedmap_field_dirs(root)
+    if not dirs:
+        raise FileNotFoundError(f"{root}: no WeedMap orthomosaic (expected Orthomosaic/RedEdge/00X/composite-png/RGB.png)")
+    if field_id is not None:
+        dirs = [d for d in dirs if d.name == field_id]
+        if not dirs:
+            raise FileNotFoundError(f"{root}: no WeedMap field {field_id!r} (have {[d.name for d in weedmap_field_dirs(root)]})")
+    elif len(dirs) > 1:
+        raise ValueError(f"{root}: holds several WeedMap fields {[d.name for d in dirs]}; choose one with field_id (spec '<path>#003')")
+    fdir = dirs[0]
+    gsd = _check_gsd(WEEDMAP_DEFAULT_GSD_M if gsd_m is None else gsd_m, f"WeedMap field {fdir}")
+    rgb_path = fdir / "composite-png" / "RGB.png"
+    gt_dir = fdir / "groundtruth"
+    colour = sorted(gt_dir.glob("*GroundTruth_color.png")) if gt_dir.is_dir() else []
+    imap = sorted(gt_dir.glob("*GroundTruth_iMap.png")) if gt_dir.is_dir() else []
+    if not colour and not imap:
+        raise FileNotFoundError(f"{gt_dir}: no *_GroundTruth_color.png or *_GroundTruth_iMap.png label image")
+    rgb_hdr = check_image_fits(rgb_path, max_pixels, 8)
+    if colour:
+        label_path = colour[0]
+        lab_hdr = check_image_fits(label_path, max_pixels, 12)
+        _same_size_headers(rgb_hdr, lab_hdr, rgb_path, label_path)
+        labels = weedmap_colour_to_labels(cv2.cvtColor(_imread(label_path, cv2.IMREAD_COLOR, max_pixels, 12), cv2.COLOR_BGR2RGB), label_path)
+    else:
+        label_path = imap[0]
+        lab_hdr = check_image_fits(label_path, max_pixels, 4)
+        _same_size_headers(rgb_hdr, lab_hdr, rgb_path, label_path)
+        raw = _imread(label_path, cv2.IMREAD_UNCHANGED, max_pixels, 4)
+        if raw.ndim == 3:  # an indexed map stored with equal channels
+            if not (np.array_equal(raw[..., 0], raw[..., 1]) and np.array_equal(raw[..., 0], raw[..., 2])):
+                raise ValueError(f"{label_path}: indexed label map has differing colour channels")
+            raw = raw[..., 0]
+        if raw.dtype == np.uint8:
+            _check_labels(raw, label_path, (SOIL, CROP, WEED))
+        else:  # 16-bit indexed maps
+            _check_wide(raw, label_path)
+        labels = raw.astype(np.uint8)
+    rgb = read_rgb(rgb_path, max_pixels)
+    _check_sizes(rgb, labels, rgb_path, label_path)
+    if ignore_black_border:
+        border = (labels == SOIL) & ~rgb.any(axis=2)
+        labels[border] = IGNORE
+    return Field(
+        name=f"weedmap-rededge-{fdir.name}", rgb=rgb, labels=labels, gsd_m=gsd, classes=dict(CLASS_NAMES),
+        source=f"WeedMap (Sa et al., Remote Sensing 2018), Orthomosaic/RedEdge/{fdir.name}: {rgb_path}",
+        license="WeedMap dataset licence (see the dataset's own terms)",
+    )
+
+
+def _check_wide(raw: np.ndarray, path: Path) -> None:
+    bad = np.setdiff1d(np.unique(raw), [SOIL, CROP, WEED])
+    if len(bad):
+        raise ValueError(f"{path}: unknown label values {bad[:10].tolist()} in the indexed map (expected 0, 1, 2)")
+
+
+def _same_size_headers(a: ImageHeader, b: ImageHeader, pa: Path, pb: Path) -> None:
+    if (a.width, a.height) != (b.width, b.height):
+        raise ValueError(f"{pb}: label image is {b.width} x {b.height} px but {pa.name} is {a.width} x {a.height} px; they must be the same size")
+
+
+def weedmap_colour_to_labels(colour_rgb: np.ndarray, path: str | Path = "<array>") -> np.ndarray:
+    """Class ids from a WeedMap colour ground truth (RGB order); unknown colours are an error."""
+    code = (colour_rgb[..., 0].astype(np.uint32) << 16) | (colour_rgb[..., 1].astype(np.uint32) << 8) | colour_rgb[..., 2]
+    labels = np.full(code.shape, 254, np.uint8)
+    for (r, g, b), cls in WEEDMAP_COLOURS.items():
+        labels[code == ((r << 16) | (g << 8) | b)] = cls
+    unknown = labels == 254
+    if unknown.any():
+        vals, counts = np.unique(code[unknown], return_counts=True)
+        order = np.argsort(-counts)[:5]
+        examples = [f"({v >> 16},{(v >> 8) & 255},{v & 255}) x{c}" for v, c in zip(vals[order], counts[order])]
+        raise ValueError(
+            f"{path}: {int(unknown.sum())} pixels have colours that are not WeedMap classes "
+            f"(black soil, (0,255,0) crop, (255,0,0) weed): {', '.join(examples)}"
+        )
+    return labels
+
+
+# --------------------------------------------------------------------------------------------
+# specs
+
+_SYNTH = re.compile(r"^synthetic:(\d+)(?::(\d+(?:\.\d*)?)x(\d+(?:\.\d*)?))?$")
+
+
+def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m: float | None = None) -> Field:
+    """A Field from a spec: a field folder, a WeedMap folder ('<path>' or '<path>#00X'),
+    'synthetic:SEED' (the default 60 m x 40 m procedural field) or 'synthetic:SEED:WxH' (metres).
+
+    Procedural fields come from the disk cache (UAVSIM_CACHE or <repo>/cache) when present.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"field spec must be a non-empty string, got {spec!r}")
+    spec = spec.strip()
+    if spec.startswith("synthetic"):
+        m = _SYNTH.match(spec)
+        if not m:
+            raise ValueError(f"bad synthetic field spec {spec!r}: expected 'synthetic:SEED' or 'synthetic:SEED:WxH' (metres, e.g. synthetic:7:30x20)")
+        from sim.procedural_field import DEFAULT_HEIGHT_M, DEFAULT_WIDTH_M, load_or_generate
+
+        seed = int(m.group(1))
+        w = float(m.group(2)) if m.group(2) else DEFAULT_WIDTH_M
+        h = float(m.group(3)) if m.group(3) else DEFAULT_HEIGHT_M
+        return load_or_generate(seed, w, h, cache_dir=cache_dir)
+    path_str, field_id = spec, None
+    if "#" in spec:
+        path_str, field_id = spec.rsplit("#", 1)
+    path = Path(path_str).expanduser()
+    if not path.exists():
+        raise FileNotFoundError(f"field spec {spec!r}: no such folder {path} (or use 'synthetic:SEED[:WxH]')")
+    if (path / "field.json").is_file():
+        if field_id is not None:
+            raise ValueError(f"field spec {spec!r}: '#{field_id}' only applies to WeedMap folders")
+        return load_field_folder(path)
+    if is_weedmap(path):
+        return load_weedmap(path, field_id=field_id, gsd_m=weedmap_gsd_m)
+    raise FileNotFoundError(f"field spec {spec!r}: {path} is neither a field folder (field.json) nor a WeedMap orthomosaic folder")

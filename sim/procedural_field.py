@@ -1,0 +1,735 @@
+"""Procedural sugar-beet field: the simulator's embedded default orthomosaic.
+
+The field is painted in field pixel coordinates (u right/east, v down/south, see sim.field) in
+three layers:
+
+1. soil: a height field of clods and grooves (fractal noise at several octaves, ridged noise for
+   drying cracks, drill slits along the rows, tractor wheel tracks with tread marks) shaded by a
+   low sun, times an albedo of moist/dry patches, stones and per-pixel grain;
+2. plants: sugar-beet rosettes in rows (individual convex leaf blades with petiole and midrib,
+   lit and shaded halves, golden-angle phyllotaxis, gaps) and weeds of four kinds (broad-leaf
+   rosettes, grass blades, cotyledon seedlings, dark crop-like dicots) whose density follows a
+   thresholded low-frequency noise field times a cluster (Thomas) process, some inside the rows;
+3. light: plant shadows on the soil, mild illumination variation and a slight optical blur.
+
+Plants are drawn into a uint8 "paint" raster whose value is a palette index; the label raster is
+a lookup of that index, so labels are pixel-exact: a pixel's label is the class of whatever was
+drawn last there.  Generation is deterministic in (seed, size, GSD, FieldConfig, GENERATOR_VERSION).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sim.field import CLASS_NAMES, CROP, SOIL, WEED, Field
+
+GENERATOR_VERSION = 1
+DEFAULT_WIDTH_M = 60.0
+DEFAULT_HEIGHT_M = 40.0
+DEFAULT_GSD_M = 0.005
+MAX_PIXELS = 400_000_000  # refuse absurd requests before allocating (the default is 96 Mpx)
+
+# Palette layout of the paint raster: 0 bare soil, 1..99 crop shades, 100..199 weed shades
+# (4 kinds x 25 shades), 200..209 stone shades (soil class).
+_CROP_LO, _CROP_N = 1, 99
+_WEED_LO, _WEED_KINDS, _WEED_SHADES = 100, 4, 25
+_STONE_LO, _STONE_N = 200, 10
+WEED_BROADLEAF, WEED_GRASS, WEED_SEEDLING, WEED_DARK_DICOT = 0, 1, 2, 3
+_SHIFT = 3  # sub-pixel bits for cv2 drawing
+_ONE = 1 << _SHIFT
+
+
+@dataclass(frozen=True)
+class FieldConfig:
+    """Knobs of the generator (metres unless named otherwise).  Part of the cache key."""
+
+    row_spacing_m: float = 0.50
+    row_angle_max_deg: float = 3.0  # the field's row direction is drawn from +-this around east
+    row_wander_m: float = 0.04  # amplitude of the slow lateral wander of all rows
+    seeder_rows: int = 12  # rows sown in one pass; passes are offset from each other
+    seeder_pass_jitter_m: float = 0.03
+    plant_spacing_m: float = 0.21
+    plant_spacing_jitter: float = 0.22  # relative standard deviation of in-row spacing
+    plant_lateral_jitter_m: float = 0.012
+    gap_probability: float = 0.09  # missing plant probability (gaps come in runs)
+    plant_diameter_m: tuple[float, float] = (0.05, 0.25)
+    tramline_rows: int = 24  # a pair of wheel tracks every this many rows
+    track_width_m: float = 0.38
+    track_gauge_m: float = 1.5
+    weed_patch_fraction: float = 0.28  # share of the area inside dense weed patches
+    weed_patch_density_m2: float = 60.0  # weeds per m^2 at the core of a patch
+    weed_sparse_density_m2: float = 3.0  # weeds per m^2 in the sparse (not weed-free) areas
+    weed_sparse_fraction: float = 0.55  # share of the area with sparse weeds; the rest is weed-free
+    weed_in_row_fraction: float = 0.3  # weeds snapped into a crop row
+    weed_diameter_m: tuple[float, float] = (0.01, 0.08)
+    stones_m2: float = 5.0
+    sun_azimuth_deg: float | None = None  # None: drawn from the seed
+
+
+# --------------------------------------------------------------------------------------------
+# noise
+
+
+def _grid_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> np.ndarray:
+    """Smooth random field (float32, ~zero mean, unit std) with features about cell_px across."""
+    h, w = shape
+    if cell_px <= 1.0:
+        out = rng.standard_normal((h, w), dtype=np.float32)
+        return out
+    gh, gw = int(math.ceil(h / cell_px)) + 3, int(math.ceil(w / cell_px)) + 3
+    grid = rng.standard_normal((gh, gw), dtype=np.float32)
+    big_w, big_h = int(round(gw * cell_px)), int(round(gh * cell_px))
+    big = cv2.resize(grid, (big_w, big_h), interpolation=cv2.INTER_CUBIC)
+    oy = int(rng.integers(0, max(1, big_h - h)))
+    ox = int(rng.integers(0, max(1, big_w - w)))
+    out = np.ascontiguousarray(big[oy : oy + h, ox : ox + w])
+    out *= np.float32(1.0 / 0.86)  # bicubic interpolation of unit-variance cells has std ~0.86
+    return out
+
+
+def _fbm(rng: np.random.Generator, shape: tuple[int, int], cells_px: list[float], weights: list[float]) -> np.ndarray:
+    """Sum of grid noises (fractal noise), normalised to unit std."""
+    total = np.zeros(shape, np.float32)
+    for cell, weight in zip(cells_px, weights):
+        total += np.float32(weight) * _grid_noise(rng, shape, cell)
+    total *= 1.0 / math.sqrt(sum(w * w for w in weights))
+    return total
+
+
+def _upsample(img: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    return cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def _sample(grid: np.ndarray, u: np.ndarray, v: np.ndarray, full_shape: tuple[int, int]) -> np.ndarray:
+    """Values of a low-resolution grid covering the full raster at full-raster pixel positions."""
+    gh, gw = grid.shape
+    iu = np.clip((u * (gw / full_shape[1])).astype(np.int64), 0, gw - 1)
+    iv = np.clip((v * (gh / full_shape[0])).astype(np.int64), 0, gh - 1)
+    return grid[iv, iu]
+
+
+# --------------------------------------------------------------------------------------------
+# palette
+
+
+def _lerp_colours(dark: tuple[int, int, int], mid: tuple[int, int, int], light: tuple[int, int, int], n: int) -> np.ndarray:
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    lo, mi, hi = (np.array(c, float) for c in (dark, mid, light))
+    return np.where(t < 0.5, lo + (mi - lo) * (t / 0.5), mi + (hi - mi) * ((t - 0.5) / 0.5))
+
+
+def _palette() -> tuple[np.ndarray, np.ndarray]:
+    """RGB colour and class for every paint value (256 x 3 uint8, 256 uint8)."""
+    rgb = np.zeros((256, 3), float)
+    cls = np.full(256, SOIL, np.uint8)
+    # sugar beet: a fairly dark, slightly bluish green, bright where leaves catch the light
+    rgb[_CROP_LO : _CROP_LO + _CROP_N] = _lerp_colours((34, 56, 30), (74, 112, 56), (136, 170, 100), _CROP_N)
+    cls[_CROP_LO : _CROP_LO + _CROP_N] = CROP
+    weeds = [
+        ((48, 62, 40), (98, 118, 78), (160, 176, 132)),  # broad-leaf (Chenopodium-like, mealy grey-green)
+        ((58, 74, 30), (108, 128, 52), (170, 182, 96)),  # grass (yellow-green)
+        ((46, 80, 30), (84, 128, 50), (150, 190, 96)),  # seedlings (light fresh green)
+        ((30, 50, 26), (66, 98, 48), (122, 150, 88)),  # dark dicot, close to the crop
+    ]
+    for k, (dark, mid, light) in enumerate(weeds):
+        lo = _WEED_LO + k * _WEED_SHADES
+        rgb[lo : lo + _WEED_SHADES] = _lerp_colours(dark, mid, light, _WEED_SHADES)
+        cls[lo : lo + _WEED_SHADES] = WEED
+    rgb[_STONE_LO : _STONE_LO + _STONE_N] = _lerp_colours((120, 112, 100), (175, 168, 156), (225, 222, 212), _STONE_N)
+    return np.clip(rgb, 0, 255).astype(np.uint8), cls
+
+
+def _crop_paint(shade: np.ndarray) -> np.ndarray:
+    return (_CROP_LO + np.clip(np.rint(shade * (_CROP_N - 1)), 0, _CROP_N - 1)).astype(np.int64)
+
+
+def _weed_paint(kind: np.ndarray, shade: np.ndarray) -> np.ndarray:
+    s = np.clip(np.rint(shade * (_WEED_SHADES - 1)), 0, _WEED_SHADES - 1).astype(np.int64)
+    return _WEED_LO + kind.astype(np.int64) * _WEED_SHADES + s
+
+
+# --------------------------------------------------------------------------------------------
+# geometry
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Analytic crop-row lines: across(k, along) in full-raster pixels."""
+
+    theta: float  # row direction in the pixel frame (u, v)
+    c0: float
+    spacing: float
+    offsets: np.ndarray  # per-row lateral offset (pass offsets + small per-row jitter)
+    wander_amp: np.ndarray
+    wander_len: np.ndarray
+    wander_phase: np.ndarray
+    a_min: float
+    a_max: float
+
+    def to_uv(self, a: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ct, st = math.cos(self.theta), math.sin(self.theta)
+        return a * ct - c * st, a * st + c * ct
+
+    def to_ac(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ct, st = math.cos(self.theta), math.sin(self.theta)
+        return u * ct + v * st, -u * st + v * ct
+
+    def wander(self, a: np.ndarray) -> np.ndarray:
+        a = np.asarray(a, float)
+        out = np.zeros_like(a)
+        for amp, length, phase in zip(self.wander_amp, self.wander_len, self.wander_phase):
+            out += amp * np.sin(2.0 * math.pi * a / length + phase)
+        return out
+
+    def across(self, k: np.ndarray, a: np.ndarray) -> np.ndarray:
+        k = np.asarray(k)
+        return self.c0 + k * self.spacing + self.offsets[np.clip(k, 0, len(self.offsets) - 1)] + self.wander(a)
+
+    def nearest_row(self, a: np.ndarray, c: np.ndarray) -> np.ndarray:
+        k = np.rint((c - self.c0 - self.wander(a)) / self.spacing).astype(np.int64)
+        return np.clip(k, 0, len(self.offsets) - 1)
+
+
+def _make_rows(rng: np.random.Generator, cfg: FieldConfig, w: int, h: int, gsd: float) -> _Rows:
+    theta = math.radians(rng.uniform(-cfg.row_angle_max_deg, cfg.row_angle_max_deg))
+    ct, st = math.cos(theta), math.sin(theta)
+    corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], float)
+    a = corners[:, 0] * ct + corners[:, 1] * st
+    c = -corners[:, 0] * st + corners[:, 1] * ct
+    spacing = cfg.row_spacing_m / gsd
+    c_lo, c_hi = c.min() - spacing, c.max() + spacing
+    n_rows = int(math.ceil((c_hi - c_lo) / spacing)) + 1
+    c0 = c_lo + rng.uniform(0.0, spacing)
+    n_pass = n_rows // max(1, cfg.seeder_rows) + 1
+    pass_off = rng.normal(0.0, cfg.seeder_pass_jitter_m / gsd, n_pass)
+    offsets = pass_off[np.arange(n_rows) // max(1, cfg.seeder_rows)] + rng.normal(0.0, 0.004 / gsd, n_rows)
+    amp = np.array([cfg.row_wander_m, 0.35 * cfg.row_wander_m]) / gsd
+    length = np.array([rng.uniform(18.0, 40.0), rng.uniform(4.0, 9.0)]) / gsd
+    phase = rng.uniform(0.0, 2.0 * math.pi, 2)
+    return _Rows(theta, c0, spacing, offsets, amp, length, phase, a.min() - spacing, a.max() + spacing)
+
+
+def _leaf_polygons(
+    cu: np.ndarray, cv: np.ndarray, ang: np.ndarray, start: np.ndarray, length: np.ndarray,
+    width: np.ndarray, widest: np.ndarray, n_side: int = 7,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Convex leaf blades as polygons (n x (2 n_side + 2) x 2, float px) and their lit halves.
+
+    A blade runs along its axis from `start` to `start + length` from the plant centre; its
+    half-width follows two half-ellipses that meet at the widest point (fraction `widest` of the
+    length), so the outline is convex and fillConvexPoly fills it exactly.
+    """
+    t = np.linspace(0.0, 1.0, n_side + 2)[None, :]  # includes base and tip
+    wd = widest[:, None]
+    prof = np.where(
+        t < wd,
+        np.sqrt(np.clip(1.0 - ((wd - t) / wd) ** 2, 0.0, 1.0)),
+        np.sqrt(np.clip(1.0 - ((t - wd) / (1.0 - wd)) ** 2, 0.0, 1.0)),
+    )
+    s = start[:, None] + t * length[:, None]
+    hw = 0.5 * width[:, None] * prof
+    ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
+    # axis point + normal offset
+    ax_u, ax_v = cu[:, None] + s * ca, cv[:, None] + s * sa
+    nu, nv = -sa, ca
+    left = np.stack([ax_u + hw * nu, ax_v + hw * nv], axis=-1)
+    right = np.stack([ax_u - hw * nu, ax_v - hw * nv], axis=-1)
+    full = np.concatenate([left, right[:, ::-1]], axis=1)
+    half = np.concatenate([left, np.stack([ax_u, ax_v], axis=-1)[:, ::-1]], axis=1)
+    return full, half
+
+
+def _to_fixed(pts: np.ndarray) -> np.ndarray:
+    return np.rint(pts * _ONE).astype(np.int32)
+
+
+def _draw_blades(paint: np.ndarray, full: np.ndarray, half: np.ndarray, col_full: np.ndarray, col_half: np.ndarray) -> None:
+    fp, hp = _to_fixed(full), _to_fixed(half)
+    cf, ch = col_full.tolist(), col_half.tolist()
+    fill = cv2.fillConvexPoly
+    for i in range(len(fp)):
+        fill(paint, fp[i], cf[i], cv2.LINE_8, _SHIFT)
+        if ch[i] != cf[i]:
+            fill(paint, hp[i], ch[i], cv2.LINE_8, _SHIFT)
+
+
+def _draw_lines(paint: np.ndarray, p0: np.ndarray, p1: np.ndarray, col: np.ndarray, thickness: np.ndarray | int = 1) -> None:
+    a, b = _to_fixed(p0).tolist(), _to_fixed(p1).tolist()
+    cols = col.tolist()
+    th = np.broadcast_to(np.asarray(thickness, np.int64), (len(cols),)).tolist()
+    line = cv2.line
+    for i in range(len(cols)):
+        line(paint, a[i], b[i], cols[i], th[i], cv2.LINE_8, _SHIFT)
+
+
+# --------------------------------------------------------------------------------------------
+# layers
+
+
+def _sun(rng: np.random.Generator, cfg: FieldConfig) -> tuple[float, float]:
+    """Unit vector (u, v) in the pixel frame pointing from the ground towards the sun."""
+    az = cfg.sun_azimuth_deg if cfg.sun_azimuth_deg is not None else rng.uniform(110.0, 250.0)
+    a = math.radians(az)  # azimuth clockwise from north; north is -v, east is +u
+    return math.sin(a), -math.cos(a)
+
+
+def _soil_and_light(
+    rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float, sun: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Soil colour (full res, uint8 x3, before shading), soil brightness and plant brightness.
+
+    Brightness rasters are uint8 with 128 = 1.0, at full resolution.
+    """
+    # work resolution about 1 cm/px for the soil relief
+    f = max(1, int(round(0.01 / gsd)))
+    hh, ww = max(8, int(math.ceil(h / f))), max(8, int(math.ceil(w / f)))
+    wpx = gsd * f  # metres per work pixel
+    # low resolution (~25 cm/px) fields: moisture, dryness, illumination
+    lh, lw = max(4, int(math.ceil(h * gsd / 0.25))), max(4, int(math.ceil(w * gsd / 0.25)))
+    m = _fbm(rng, (lh, lw), [40.0, 14.0, 5.0], [1.0, 0.6, 0.3])  # 10 m, 3.5 m, 1.2 m
+    moist = np.clip(0.5 + 0.22 * m, 0.0, 1.0)
+    dry_cracks = np.clip(0.55 - 0.6 * m, 0.15, 1.0)
+    illum = 1.0 + 0.045 * _fbm(rng, (lh, lw), [60.0, 20.0], [1.0, 0.5])
+    gy, gx = np.mgrid[0:lh, 0:lw].astype(np.float32)
+    illum += (0.02 * (gx / lw - 0.5) * rng.choice([-1.0, 1.0])).astype(np.float32)
+
+    # relief at work resolution: clods (thresholded small-scale noise), fine crumbs, cracks
+    crumbs = _fbm(rng, (hh, ww), [0.008 / wpx, 0.02 / wpx], [0.7, 1.0])
+    clod_n = _fbm(rng, (hh, ww), [0.025 / wpx, 0.06 / wpx, 0.15 / wpx], [1.0, 0.6, 0.35])
+    clods = np.clip((clod_n - 0.35) * 1.6, 0.0, 1.0)
+    rel = 0.35 * crumbs + clods + 0.4 * _grid_noise(rng, (hh, ww), 0.4 / wpx)
+    n1 = _grid_noise(rng, (hh, ww), 0.14 / wpx) + 0.3 * _grid_noise(rng, (hh, ww), 0.04 / wpx)
+    n2 = _grid_noise(rng, (hh, ww), 0.3 / wpx) + 0.3 * _grid_noise(rng, (hh, ww), 0.06 / wpx)
+    crack_w = 0.07
+    cracks = np.maximum(np.exp(-np.square(n1 / crack_w)), 0.8 * np.exp(-np.square(n2 / crack_w)))
+    dry_w = _upsample(dry_cracks, (hh, ww))
+    cracks *= dry_w
+    del n1, n2, crumbs
+
+    # drill slits and wheel tracks as poly-lines along the rows
+    slits = np.zeros((hh, ww), np.uint8)
+    tracks = np.zeros((hh, ww), np.uint8)
+    a_s = np.linspace(rows.a_min, rows.a_max, max(8, int((rows.a_max - rows.a_min) / (1.0 / gsd)) + 2))
+    n_rows = len(rows.offsets)
+    slit_th = max(1, int(round(0.025 / wpx)))
+    track_th = max(1, int(round(cfg.track_width_m / wpx)))
+    tram_start = int(rng.integers(0, max(1, cfg.tramline_rows)))
+    for k in range(n_rows):
+        c = rows.across(np.full(len(a_s), k), a_s)
+        u, v = rows.to_uv(a_s, c)
+        pts = _to_fixed(np.stack([u / f, v / f], axis=-1))
+        cv2.polylines(slits, [pts], False, 255, slit_th, cv2.LINE_8, _SHIFT)
+        if cfg.tramline_rows > 0 and (k - tram_start) % cfg.tramline_rows == 0:
+            for off in (0.5 * rows.spacing, 0.5 * rows.spacing + cfg.track_gauge_m / gsd):
+                u, v = rows.to_uv(a_s, c + off)
+                pts = _to_fixed(np.stack([u / f, v / f], axis=-1))
+                cv2.polylines(tracks, [pts], False, 255, track_th, cv2.LINE_8, _SHIFT)
+    slits_f = cv2.GaussianBlur(slits, (0, 0), max(0.8, 0.015 / wpx)).astype(np.float32) * (1.0 / 255.0)
+    tracks_f = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx)).astype(np.float32) * (1.0 / 255.0)
+    # tread marks across the track
+    yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32) if hh * ww < 2_000_000 else _coords(hh, ww)
+    along = (xx * math.cos(rows.theta) + yy * math.sin(rows.theta)) * wpx
+    tread = np.sin(along * np.float32(2.0 * math.pi / 0.09))
+    del xx, yy, along
+
+    height = rel * (1.0 - 0.6 * tracks_f) - 1.2 * cracks - 0.6 * slits_f + 0.3 * tracks_f * tread
+    gx_ = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3)
+    gy_ = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3)
+    shade = 1.0 + 0.07 * (gx_ * np.float32(sun[0]) + gy_ * np.float32(sun[1]))
+    del gx_, gy_
+    albedo = (0.93 + 0.10 * clods * (1.0 - 0.6 * tracks_f) + 0.04 * rel - 0.45 * cracks
+              - 0.12 * tracks_f - 0.10 * slits_f + 0.04 * tracks_f * tread)
+    soil_b = np.clip(shade * albedo * _upsample(illum, (hh, ww)), 0.2, 1.9)
+    soil_b8 = cv2.convertScaleAbs(soil_b, alpha=128.0)
+    del soil_b, shade, albedo, height, rel, cracks, clods, clod_n
+
+    # full resolution: brightness with per-pixel grain
+    soil_full = _upsample(soil_b8, (h, w))
+    grain = np.empty((h, w), np.uint8)
+    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+    cv2.randn(grain, 128, 22)
+    grain = cv2.GaussianBlur(grain, (5, 5), 0.9)  # ~1-2 px crumbs, std ~8 levels
+    soil_full = cv2.addWeighted(soil_full, 1.0, grain, 1.5, -1.5 * 128)
+    illum8 = cv2.convertScaleAbs(_upsample(illum, (h, w)), alpha=128.0)
+    veg_full = cv2.addWeighted(illum8, 1.0, grain, 0.8, -0.8 * 128)
+
+    # soil colour: moist dark brown vs dry light grey-tan, at low resolution
+    dry = np.array([150, 135, 106], np.float32)
+    wet = np.array([112, 94, 72], np.float32)
+    col_lo = dry[None, None, :] + (wet - dry)[None, None, :] * moist[:, :, None]
+    col_lo += 6.0 * _grid_noise(rng, (lh, lw), 3.0)[:, :, None] * np.array([1.0, 0.6, 0.2], np.float32)
+    colour = _upsample(np.clip(col_lo, 0, 255).astype(np.uint8), (h, w))
+    return colour, soil_full, veg_full
+
+
+def _coords(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    yy = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w))
+    xx = np.broadcast_to(np.arange(w, dtype=np.float32)[None, :], (h, w))
+    return yy, xx
+
+
+def _draw_stones(rng: np.random.Generator, cfg: FieldConfig, paint: np.ndarray, gsd: float) -> None:
+    h, w = paint.shape
+    n = int(rng.poisson(cfg.stones_m2 * w * h * gsd * gsd))
+    u, v = rng.uniform(0, w, n), rng.uniform(0, h, n)
+    size = np.exp(rng.normal(math.log(0.012), 0.5, n)) / gsd  # ~1.2 cm typical
+    ratio = rng.uniform(0.5, 1.0, n)
+    ang = rng.uniform(0, 180, n)
+    shade = rng.integers(0, _STONE_N, n) + _STONE_LO
+    for i in range(n):
+        axes = (max(0, int(round(0.5 * size[i] * _ONE))), max(0, int(round(0.5 * size[i] * ratio[i] * _ONE))))
+        cv2.ellipse(paint, (int(u[i] * _ONE), int(v[i] * _ONE)), axes, float(ang[i]), 0, 360, int(shade[i]), -1, cv2.LINE_8, _SHIFT)
+
+
+def _crop_plants(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float) -> dict[str, np.ndarray]:
+    """Positions, radii and looks of all sugar-beet plants (pixels)."""
+    vigor_grid = _fbm(rng, (max(4, int(h * gsd / 0.5)), max(4, int(w * gsd / 0.5))), [24.0, 8.0, 2.0], [1.0, 0.6, 0.3])
+    sp = cfg.plant_spacing_m / gsd
+    us, vs, ks = [], [], []
+    for k in range(len(rows.offsets)):
+        n = int((rows.a_max - rows.a_min) / sp * 1.3) + 4
+        steps = sp * np.clip(1.0 + cfg.plant_spacing_jitter * rng.standard_normal(n), 0.35, 2.0)
+        a = rows.a_min + rng.uniform(0, sp) + np.cumsum(steps)
+        a = a[a < rows.a_max]
+        # gaps in runs: a two-state Markov chain along the row
+        p = cfg.gap_probability
+        stay = 0.45
+        start = p * (1 - stay) / max(1e-9, 1 - p)
+        r = rng.random(len(a))
+        missing = np.zeros(len(a), bool)
+        state = False
+        for i in range(len(a)):
+            state = r[i] < (stay if state else start)
+            missing[i] = state
+        a = a[~missing]
+        c = rows.across(np.full(len(a), k), a) + rng.normal(0, cfg.plant_lateral_jitter_m / gsd, len(a))
+        u, v = rows.to_uv(a, c)
+        keep = (u > -0.15 / gsd) & (u < w + 0.15 / gsd) & (v > -0.15 / gsd) & (v < h + 0.15 / gsd)
+        us.append(u[keep]); vs.append(v[keep]); ks.append(np.full(int(keep.sum()), k))
+    u = np.concatenate(us); v = np.concatenate(vs)
+    n = len(u)
+    vig = _sample(vigor_grid, np.clip(u, 0, w - 1), np.clip(v, 0, h - 1), (h, w))
+    size_frac = np.clip(0.6 + 0.13 * vig + 0.16 * rng.standard_normal(n), 0.03, 1.0)
+    dmin, dmax = cfg.plant_diameter_m
+    radius = 0.5 * (dmin + (dmax - dmin) * size_frac) / gsd
+    n_leaves = np.clip(np.rint(4 + 9 * size_frac + rng.normal(0, 1.2, n)), 4, 14).astype(np.int64)
+    return {
+        "u": u, "v": v, "radius": radius, "n_leaves": n_leaves,
+        "theta0": rng.uniform(0, 2 * math.pi, n),
+        "shade": np.clip(0.45 + 0.08 * vig + 0.07 * rng.standard_normal(n), 0.2, 0.75),
+        "size_frac": size_frac,
+    }
+
+
+def _draw_crops(rng: np.random.Generator, plants: dict[str, np.ndarray], paint: np.ndarray, sun: tuple[float, float], gsd: float) -> None:
+    golden = math.radians(137.5)
+    nl = plants["n_leaves"]
+    for k in range(int(nl.max()) if len(nl) else 0):
+        idx = np.flatnonzero(nl > k)
+        if len(idx) == 0:
+            break
+        m = len(idx)
+        frac = k / np.maximum(nl[idx] - 1, 1)  # 0 oldest outer leaf .. 1 youngest inner leaf
+        R = plants["radius"][idx]
+        ang = plants["theta0"][idx] + k * golden + rng.normal(0, 0.18, m)
+        length_total = R * (1.0 - 0.45 * frac) * rng.uniform(0.82, 1.08, m)
+        petiole = length_total * rng.uniform(0.18, 0.32, m) * (1.0 - 0.5 * frac)
+        blade = np.maximum(length_total - petiole, 1.0)
+        width = blade * rng.uniform(0.50, 0.72, m)
+        widest = rng.uniform(0.45, 0.62, m)
+        cu, cv = plants["u"][idx], plants["v"][idx]
+        full, half = _leaf_polygons(cu, cv, ang, petiole, blade, width, widest)
+        base = plants["shade"][idx] + 0.16 * frac + rng.normal(0, 0.06, m)  # young leaves lighter
+        # which half faces the sun: the left half's outward normal is (-sin, cos)
+        facing = -np.sin(ang) * sun[0] + np.cos(ang) * sun[1]
+        lit = np.clip(base + 0.10 * np.abs(facing), 0, 1)
+        dark = np.clip(base - 0.10 * np.abs(facing), 0, 1)
+        col_full = _crop_paint(np.where(facing >= 0, dark, lit))
+        col_half = _crop_paint(np.where(facing >= 0, lit, dark))
+        _draw_blades(paint, full, half, col_full, col_half)
+        # petiole and midrib: a lighter line from the centre to most of the blade
+        tip = petiole + 0.8 * blade
+        p0 = np.stack([cu, cv], axis=-1)
+        p1 = np.stack([cu + tip * np.cos(ang), cv + tip * np.sin(ang)], axis=-1)
+        rib = _crop_paint(np.clip(base + 0.22, 0, 1))
+        big = np.flatnonzero(blade * gsd > 0.025)
+        _draw_lines(paint, p0[big], p1[big], rib[big])
+
+
+def _weed_density(rng: np.random.Generator, cfg: FieldConfig, h: int, w: int, gsd: float) -> np.ndarray:
+    """Weeds per m^2 on a ~0.5 m grid: dense patches, sparse areas and weed-free areas."""
+    gh, gw = max(4, int(math.ceil(h * gsd / 0.5))), max(4, int(math.ceil(w * gsd / 0.5)))
+    z = _fbm(rng, (gh, gw), [10.0, 4.0, 1.6], [1.0, 0.55, 0.3])  # ~5 m, 2 m, 0.8 m
+    z2 = _fbm(rng, (gh, gw), [22.0, 8.0], [1.0, 0.5])
+    t = _normal_quantile(1.0 - cfg.weed_patch_fraction)
+    patch = np.clip((z - t) / 0.9, 0.0, 1.0) ** 1.3
+    t2 = _normal_quantile(1.0 - cfg.weed_sparse_fraction)
+    sparse = (z2 > t2).astype(np.float32) * np.clip(0.4 + 0.6 * (z2 - t2), 0.0, 1.5)
+    return (cfg.weed_patch_density_m2 * patch + cfg.weed_sparse_density_m2 * sparse).astype(np.float32)
+
+
+def _normal_quantile(p: float) -> float:
+    """Inverse standard normal CDF (Acklam's rational approximation; |error| < 1.2e-9)."""
+    p = min(max(p, 1e-9), 1 - 1e-9)
+    a = [-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02, -3.066479806614716e01, 2.506628277459239e00]
+    b = [-5.447609879822406e01, 1.615858368580409e02, -1.556989798598866e02, 6.680131188771972e01, -1.328068155288572e01]
+    c = [-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00, -2.549732539343734e00, 4.374664141464968e00, 2.938163982698783e00]
+    d = [7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00]
+    if p < 0.02425:
+        q = math.sqrt(-2 * math.log(p))
+        return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1)
+    if p > 1 - 0.02425:
+        return -_normal_quantile(1 - p)
+    q = p - 0.5
+    r = q * q
+    return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q / (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1)
+
+
+def _weeds(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, density: np.ndarray, h: int, w: int, gsd: float) -> dict[str, np.ndarray]:
+    """Weed positions from a Thomas cluster process whose parent intensity follows `density`."""
+    area = w * h * gsd * gsd
+    kinds_p = np.array([0.32, 0.22, 0.26, 0.20])
+    mean_children = np.array([3.0, 3.0, 9.0, 2.5])
+    sigma_m = np.array([0.12, 0.15, 0.06, 0.2])
+    dmax = float(density.max())
+    if dmax <= 0:
+        return {k: np.zeros(0) for k in ("u", "v", "kind", "diameter", "shade", "theta0", "late")}
+    mu = float((kinds_p * mean_children).sum())
+    n_cand = int(rng.poisson(dmax / mu * area))
+    pu, pv = rng.uniform(0, w, n_cand), rng.uniform(0, h, n_cand)
+    accept = rng.random(n_cand) < _sample(density, pu, pv, (h, w)) / dmax
+    pu, pv = pu[accept], pv[accept]
+    kind = rng.choice(4, size=len(pu), p=kinds_p)
+    n_child = rng.poisson(mean_children[kind]) + 1
+    ci = np.repeat(np.arange(len(pu)), n_child)
+    kind_c = kind[ci]
+    sig = sigma_m[kind_c] / gsd
+    u = pu[ci] + rng.normal(0, 1, len(ci)) * sig
+    v = pv[ci] + rng.normal(0, 1, len(ci)) * sig
+    # some weeds grow inside the crop rows
+    in_row = rng.random(len(u)) < cfg.weed_in_row_fraction
+    a, c = rows.to_ac(u[in_row], v[in_row])
+    k = rows.nearest_row(a, c)
+    c_new = rows.across(k, a) + rng.normal(0, 0.025 / gsd, len(a))
+    u[in_row], v[in_row] = rows.to_uv(a, c_new)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    u, v, kind_c = u[inside], v[inside], kind_c[inside]
+    n = len(u)
+    dmin, dmax_m = cfg.weed_diameter_m
+    lo = np.array([0.015, 0.025, dmin, 0.015])[kind_c]
+    hi = np.array([dmax_m, dmax_m, 0.025, 0.06])[kind_c]
+    diameter = (lo + (hi - lo) * rng.beta(1.6, 2.4, n)) / gsd
+    return {
+        "u": u, "v": v, "kind": kind_c, "diameter": diameter,
+        "shade": np.clip(0.5 + 0.13 * rng.standard_normal(n), 0.1, 0.9),
+        "theta0": rng.uniform(0, 2 * math.pi, n),
+        "late": rng.random(n) < 0.35,  # drawn after (over) the crop
+    }
+
+
+def _draw_weeds(rng: np.random.Generator, weeds: dict[str, np.ndarray], sel: np.ndarray, paint: np.ndarray, sun: tuple[float, float]) -> None:
+    u, v, kind, dia = weeds["u"][sel], weeds["v"][sel], weeds["kind"][sel], weeds["diameter"][sel]
+    shade, th0 = weeds["shade"][sel], weeds["theta0"][sel]
+    R = 0.5 * dia
+    # leafy kinds: broad-leaf rosettes, seedlings (two cotyledons), dark dicots
+    n_leaves = np.select(
+        [kind == WEED_BROADLEAF, kind == WEED_SEEDLING, kind == WEED_DARK_DICOT],
+        [rng.integers(3, 7, len(u)), np.full(len(u), 2), rng.integers(2, 5, len(u))],
+        0,
+    )
+    for k in range(int(n_leaves.max()) if len(u) else 0):
+        idx = np.flatnonzero(n_leaves > k)
+        m = len(idx)
+        kk = kind[idx]
+        seed_l = kk == WEED_SEEDLING
+        step = np.where(seed_l, math.pi, np.where(kk == WEED_DARK_DICOT, 2.3, math.radians(137.5)))
+        ang = th0[idx] + k * step + rng.normal(0, 0.25, m)
+        frac = k / np.maximum(n_leaves[idx] - 1, 1)
+        length = R[idx] * np.where(seed_l, 1.0, 1.0 - 0.35 * frac) * rng.uniform(0.8, 1.1, m)
+        start = length * np.where(seed_l, 0.1, np.where(kk == WEED_BROADLEAF, 0.2, 0.12))
+        blade = np.maximum(length - start, 0.8)
+        ratio = np.where(seed_l, rng.uniform(0.45, 0.6, m), np.where(kk == WEED_BROADLEAF, rng.uniform(0.6, 0.9, m), rng.uniform(0.3, 0.45, m)))
+        widest = np.where(kk == WEED_BROADLEAF, rng.uniform(0.35, 0.5, m), rng.uniform(0.5, 0.65, m))
+        full, half = _leaf_polygons(u[idx], v[idx], ang, start, blade, blade * ratio, widest, n_side=5)
+        base = shade[idx] + 0.12 * frac + rng.normal(0, 0.05, m)
+        facing = -np.sin(ang) * sun[0] + np.cos(ang) * sun[1]
+        lit = np.clip(base + 0.12 * np.abs(facing), 0, 1)
+        dark = np.clip(base - 0.12 * np.abs(facing), 0, 1)
+        col_full = _weed_paint(kk, np.where(facing >= 0, dark, lit))
+        col_half = _weed_paint(kk, np.where(facing >= 0, lit, dark))
+        _draw_blades(paint, full, half, col_full, col_half)
+    # grass: thin blades radiating from a point with a narrow spread
+    g = np.flatnonzero(kind == WEED_GRASS)
+    if len(g):
+        n_bl = rng.integers(2, 6, len(g))
+        gi = np.repeat(g, n_bl)
+        ang = th0[gi] + rng.normal(0, 0.6, len(gi))
+        length = dia[gi] * rng.uniform(0.5, 1.0, len(gi))
+        p0 = np.stack([u[gi], v[gi]], axis=-1)
+        p1 = p0 + np.stack([np.cos(ang), np.sin(ang)], axis=-1) * length[:, None]
+        col = _weed_paint(np.full(len(gi), WEED_GRASS), np.clip(shade[gi] + rng.normal(0, 0.12, len(gi)), 0, 1))
+        _draw_lines(paint, p0, p1, col, 1)
+
+
+def _plant_shadows(paint: np.ndarray, class_lut: np.ndarray, sun: tuple[float, float], gsd: float) -> np.ndarray:
+    """Soft shadow mask (uint8, 255 = full shadow) cast by the vegetation away from the sun."""
+    veg_lut = np.where(class_lut == SOIL, 0, 255).astype(np.uint8)
+    veg = cv2.LUT(paint, veg_lut)
+    d = 0.012 / gsd  # plants ~3 cm tall, a low sun: a shadow about 1-2 cm long
+    shift = np.float32([[1, 0, -sun[0] * d], [0, 1, -sun[1] * d]])
+    sh = cv2.warpAffine(veg, shift, (paint.shape[1], paint.shape[0]), flags=cv2.INTER_LINEAR, borderValue=0)
+    k = max(3, int(round(0.015 / gsd)) | 1)
+    return cv2.blur(sh, (k, k))
+
+
+# --------------------------------------------------------------------------------------------
+# public API
+
+
+def field_shape_px(width_m: float, height_m: float, gsd_m: float) -> tuple[int, int]:
+    """(height_px, width_px) of a field of the given size; validates the arguments."""
+    for name, value in (("width_m", width_m), ("height_m", height_m), ("gsd_m", gsd_m)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"procedural field: {name} must be a finite number > 0, got {value!r}")
+    w, h = int(round(width_m / gsd_m)), int(round(height_m / gsd_m))
+    if w < 16 or h < 16:
+        raise ValueError(f"procedural field: {width_m} x {height_m} m at {gsd_m} m/px is only {w} x {h} px (need >= 16)")
+    if w * h > MAX_PIXELS:
+        raise ValueError(f"procedural field: {w} x {h} px exceeds the limit of {MAX_PIXELS} px")
+    return h, w
+
+
+def generate_field(
+    seed: int, width_m: float = DEFAULT_WIDTH_M, height_m: float = DEFAULT_HEIGHT_M,
+    gsd_m: float = DEFAULT_GSD_M, config: FieldConfig | None = None,
+) -> Field:
+    """Paint a sugar-beet field (pure: no cache, same arguments give the same pixels)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"procedural field: seed must be an integer >= 0, got {seed!r}")
+    cfg = config or FieldConfig()
+    h, w = field_shape_px(width_m, height_m, gsd_m)
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence([int(seed), GENERATOR_VERSION]).spawn(6)]
+    r_rows, r_soil, r_stone, r_crop, r_weed, r_sun = streams
+    sun = _sun(r_sun, cfg)
+    rows = _make_rows(r_rows, cfg, w, h, gsd_m)
+    colour, soil_b, veg_b = _soil_and_light(r_soil, cfg, rows, h, w, gsd_m, sun)
+
+    rgb_lut, class_lut = _palette()
+    paint = np.zeros((h, w), np.uint8)
+    _draw_stones(r_stone, cfg, paint, gsd_m)
+    plants = _crop_plants(r_crop, cfg, rows, h, w, gsd_m)
+    density = _weed_density(r_weed, cfg, h, w, gsd_m)
+    weeds = _weeds(r_weed, cfg, rows, density, h, w, gsd_m)
+    late = weeds["late"].astype(bool)
+    _draw_weeds(r_weed, weeds, ~late, paint, sun)
+    _draw_crops(r_crop, plants, paint, sun, gsd_m)
+    _draw_weeds(r_weed, weeds, late, paint, sun)
+
+    labels = cv2.LUT(paint, class_lut)
+    shadow = _plant_shadows(paint, class_lut, sun, gsd_m)
+    soil_b = cv2.multiply(soil_b, cv2.subtract(np.full_like(shadow, 255), cv2.convertScaleAbs(shadow, alpha=0.42)), scale=1.0 / 255.0)
+    painted = paint > 0
+    # stones get the soil shading too; plants their own (illumination + grain)
+    is_plant = cv2.LUT(paint, np.where(class_lut == SOIL, 0, 255).astype(np.uint8))
+    bright = soil_b
+    cv2.copyTo(veg_b, is_plant, bright)
+    idx = np.flatnonzero(painted)
+    colour.reshape(-1, 3)[idx] = rgb_lut[paint.reshape(-1)[idx]]
+    rgb = cv2.multiply(colour, cv2.merge([bright, bright, bright]), scale=1.0 / 128.0)
+    rgb = cv2.GaussianBlur(rgb, (3, 3), 0.55)
+    name = f"synthetic:{int(seed)}" if (width_m, height_m, gsd_m) == (DEFAULT_WIDTH_M, DEFAULT_HEIGHT_M, DEFAULT_GSD_M) else f"synthetic:{int(seed)}:{width_m:g}x{height_m:g}@{gsd_m:g}"
+    return Field(
+        name=name, rgb=rgb, labels=labels, gsd_m=float(gsd_m), classes=dict(CLASS_NAMES),
+        source=f"procedural sugar-beet field, sim/procedural_field.py v{GENERATOR_VERSION}, seed {int(seed)}",
+        license="generated by the project (MIT)",
+    )
+
+
+def default_cache_dir() -> Path:
+    """UAVSIM_CACHE when set, else <repo>/cache."""
+    env = os.environ.get("UAVSIM_CACHE")
+    return Path(env) if env else Path(__file__).resolve().parents[1] / "cache"
+
+
+def cache_key(seed: int, width_m: float, height_m: float, gsd_m: float, config: FieldConfig | None = None) -> str:
+    """Stable key of a generated field: generator version + every parameter."""
+    payload = {"v": GENERATOR_VERSION, "seed": int(seed), "w": float(width_m), "h": float(height_m), "gsd": float(gsd_m), "cfg": asdict(config or FieldConfig())}
+    digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+    return f"procedural-v{GENERATOR_VERSION}-s{int(seed)}-{digest}"
+
+
+def load_or_generate(
+    seed: int, width_m: float = DEFAULT_WIDTH_M, height_m: float = DEFAULT_HEIGHT_M,
+    gsd_m: float = DEFAULT_GSD_M, cache_dir: str | Path | None = None, config: FieldConfig | None = None,
+) -> Field:
+    """The generated field from the disk cache (uncompressed .npy), generating it on a miss."""
+    base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    folder = base / "fields" / cache_key(seed, width_m, height_m, gsd_m, config)
+    meta_path = folder / "meta.json"
+    if meta_path.is_file():
+        try:
+            meta = json.loads(meta_path.read_text())
+            rgb = np.load(folder / "rgb.npy")
+            labels = np.load(folder / "labels.npy")
+            return Field(name=meta["name"], rgb=rgb, labels=labels, gsd_m=float(meta["gsd_m"]),
+                         classes={int(k): v for k, v in meta["classes"].items()}, source=meta["source"], license=meta["license"])
+        except (OSError, ValueError, KeyError) as exc:  # a damaged entry: regenerate over it
+            print(f"procedural field cache entry {folder} unreadable ({exc}); regenerating")
+    field = generate_field(seed, width_m, height_m, gsd_m, config)
+    _write_cache(folder, field)
+    return field
+
+
+def _write_cache(folder: Path, field: Field) -> None:
+    """Write the entry into a temporary folder beside it, then rename it into place."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        np.save(tmp / "rgb.npy", field.rgb)
+        np.save(tmp / "labels.npy", field.labels)
+        meta = {"name": field.name, "gsd_m": field.gsd_m, "classes": {str(k): v for k, v in field.classes.items()},
+                "source": field.source, "license": field.license, "generator_version": GENERATOR_VERSION}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        if folder.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+        try:
+            os.replace(tmp, folder)
+        except OSError:  # another process won the race: its entry is as good as ours
+            pass
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def class_fractions(labels: np.ndarray) -> dict[str, float]:
+    """Share of soil / crop / weed pixels."""
+    counts = np.bincount(labels.reshape(-1), minlength=256).astype(float)
+    total = max(1.0, counts.sum())
+    return {CLASS_NAMES[c]: counts[c] / total for c in (SOIL, CROP, WEED)}
+
+
+def benchmark_fields() -> dict:
+    """Seconds to generate the default field cold and to load it back from a (fresh) cache."""
+    t0 = time.perf_counter()
+    field = generate_field(0)
+    t_gen = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory(prefix="uavsim-bench-") as tmp:
+        folder = Path(tmp) / "fields" / cache_key(0, DEFAULT_WIDTH_M, DEFAULT_HEIGHT_M, DEFAULT_GSD_M)
+        _write_cache(folder, field)
+        del field
+        t0 = time.perf_counter()
+        loaded = load_or_generate(0, cache_dir=tmp)
+        t_load = time.perf_counter() - t0
+        fractions = class_fractions(loaded.labels)
+    return {"field_generate_s": t_gen, "field_load_s": t_load,
+            "field_crop_fraction": fractions["crop"], "field_weed_fraction": fractions["weed"]}
