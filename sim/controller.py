@@ -153,6 +153,7 @@ class SE3Controller:
         self.tan_tilt = math.tan(math.radians(g.max_tilt_deg))
         self.min_fz = g.min_thrust_fraction * params.weight_n
         self.last_thrust = 0.0
+        self.rot: tuple[float, ...] | None = None  # body-to-world rotation of the last compute() (row-major)
         # Gains copied to plain attributes: read once per step without dataclass indirection.
         self._kx, self._kv = float(g.k_position), float(g.k_velocity)
         self._kr, self._kw = float(g.k_attitude), float(g.k_rate)
@@ -185,7 +186,8 @@ class SE3Controller:
         n = math.sqrt(fx * fx + fy * fy + fz * fz)
         b3x, b3y, b3z = fx / n, fy / n, fz / n
 
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        self.rot = rot = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
         thrust = fx * r02 + fy * r12 + fz * r22
 
         c, s = math.cos(yaw_d), math.sin(yaw_d)

@@ -95,7 +95,7 @@ class FlightSim:
                  speed_tolerance_mps: float = 0.1, telemetry_rate_hz: float = 20.0,
                  controller_gains: ControllerGains | None = None, max_tilt_deg: float = 60.0,
                  min_altitude_m: float = 0.3, max_tracking_error_m: float = 2.0,
-                 settle_timeout_s: float = 10.0, solver_iterations: int | None = 10) -> None:
+                 settle_timeout_s: float = 10.0, solver_iterations: int | None = None) -> None:
         for name, v in (("position_tolerance_m", position_tolerance_m), ("speed_tolerance_mps", speed_tolerance_mps),
                         ("max_tracking_error_m", max_tracking_error_m), ("settle_timeout_s", settle_timeout_s),
                         ("min_altitude_m", min_altitude_m)):
@@ -120,8 +120,13 @@ class FlightSim:
         self.client = int(client)
         p.setTimeStep(self.dt_s, physicsClientId=self.client)
         p.setGravity(0.0, 0.0, -self.params.gravity_mps2, physicsClientId=self.client)
+        if solver_iterations is None and self.own_client:
+            solver_iterations = 10
         if solver_iterations is not None:
-            # Contacts only matter on the ground; a few iterations settle the resting vehicle.
+            # Contacts only matter while resting on the ground; 10 iterations settle it (PyBullet's
+            # default is 50).  A given client keeps its own setting unless asked.
+            if int(solver_iterations) < 1:
+                raise ValueError(f"FlightSim solver_iterations must be >= 1, got {solver_iterations!r}")
             p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), physicsClientId=self.client)
         self.home = (float(home[0]), float(home[1]))
         self.vehicle = Quadrotor(self.client, self.params, position=self.home, yaw=0.0, dt_s=self.dt_s)
@@ -234,7 +239,8 @@ class FlightSim:
         get_vel = p.getBaseVelocity
         step_sim = p.stepSimulation
         apply = self.vehicle.apply
-        compute = self.controller.compute
+        controller = self.controller
+        compute = controller.compute
         cmd = self._commands
         thrusts = self.vehicle.thrusts
         record = self.telemetry.record
@@ -319,7 +325,9 @@ class FlightSim:
                 jerk[2] = (ra[2] - az_prev) * inv_dt
                 ax_prev, ay_prev, az_prev = ra[0], ra[1], ra[2]
                 compute(pos, quat, vel, omega, rp, rv, ra, jerk, yaw_d, yaw_rate_d, cmd)
-            apply(cmd, quat, vel)
+                apply(cmd, quat, vel, controller.rot)
+            else:
+                apply(cmd, quat, vel)
             if k == next_sample:
                 record(k * dt, pos, quat, vel, rp, rv, thrusts, err,
                        phase if motors_on else PHASE_CODES["ground"], leg_index)

@@ -162,7 +162,7 @@ class Quadrotor:
         # The JSON is authoritative; PyBullet's default damping (0.04) would add unmodelled drag.
         p.changeDynamics(self.body, -1, mass=pr.mass_kg, localInertiaDiagonal=list(pr.inertia_kg_m2),
                          linearDamping=0.0, angularDamping=0.0, lateralFriction=0.8,
-                         physicsClientId=self.client)
+                         activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=self.client)
         self.rotor_positions = pr.rotor_positions
         self.thrust_min = pr.rotor_thrust_min_n
         self.thrust_max = pr.rotor_thrust_max_n
@@ -190,11 +190,12 @@ class Quadrotor:
         p.resetBaseVelocity(self.body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self.client)
         self.thrusts[:] = [0.0, 0.0, 0.0, 0.0]
 
-    def apply(self, commands, quat, vel) -> None:
+    def apply(self, commands, quat, vel, rot=None) -> None:
         """Advance the motors one step towards `commands` (N) and apply rotor and drag loads.
 
         Must be called before every physics step: PyBullet clears external forces after each.
-        `quat` and `vel` are the current orientation and world velocity (from read_state).
+        `quat` and `vel` are the current orientation and world velocity (from read_state);
+        `rot`, if given, is rotation_from_quaternion(*quat) already computed by the caller.
         """
         thrusts = self.thrusts
         alpha = self.lag_alpha
@@ -213,7 +214,9 @@ class Quadrotor:
             thrusts[i] = f
             yaw_torque += ktau[i] * f
             force(body, -1, (0.0, 0.0, f), rpos[i], lf, physicsClientId=cid)
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        if rot is None:
+            rot = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
         vx, vy, vz = vel
         # Body-frame velocity -> body-frame drag, applied at the CoM in the link frame.
         cx, cy, cz = self.drag
