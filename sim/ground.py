@@ -39,8 +39,8 @@ v {w!r} 0 0
 v {w!r} {h!r} 0
 v 0 {h!r} 0
 vt 0 0
-vt 1 0
-vt 1 1
+vt {u1!r} 0
+vt {u1!r} 1
 vt 0 1
 vn 0 0 1
 f 1/1/1 2/2/1 3/3/1
@@ -106,15 +106,34 @@ def tile_grid(width_px: int, height_px: int, max_tile_px: int = MAX_TILE_PX) -> 
 
 def max_level(width_px: int, height_px: int) -> int:
     """Coarsest useful level: the one whose longest side has shrunk to about one texel."""
-    return max(0, int(math.floor(math.log2(max(width_px, height_px)))))
+    return max(0, int(math.floor(math.log2(max(padded_width(width_px), height_px)))))
 
 
-def level_shape(width_px: int, height_px: int, level: int) -> tuple[int, int]:
-    """(width, height) in texels of a tile's texture at `level` (level 0 = full resolution)."""
+TEXTURE_ROW_ALIGN_PX = 64  # tile textures are padded to a width multiple of this (see level_shape)
+
+
+def padded_width(width_px: int, align: int = TEXTURE_ROW_ALIGN_PX) -> int:
+    """Texture width of a tile: its pixel width rounded up to a multiple of `align` (edge-replicated)."""
+    return int(math.ceil(width_px / align) * align)
+
+
+def level_shape(texture_width_px: int, height_px: int, level: int) -> tuple[int, int]:
+    """(width, height) in texels of a (padded) tile texture at `level` (level 0 = full resolution).
+
+    Widths are kept a multiple of 4 texels: the EGL plugin uploads RGB rows with OpenGL's default
+    4-byte row alignment and shears any texture whose row is not a multiple of 4 bytes (measured).
+    With the tile padded to a multiple of 64 px (padded_width), levels 0-4 halve exactly; coarser
+    levels round the width to a multiple of 4, which leaves texels slightly non-square but keeps
+    the mapping exact (each level spans the same padded tile).
+    """
     if level < 0:
         raise ValueError(f"LOD level must be >= 0, got {level}")
-    s = 2.0**level
-    return max(1, int(round(width_px / s))), max(1, int(round(height_px / s)))
+    s = 2**level
+    if texture_width_px % (4 * s) == 0:
+        w = texture_width_px // s
+    else:
+        w = max(4, 4 * int(round(texture_width_px / s / 4.0)))
+    return w, max(1, int(round(height_px / s)))
 
 
 def lod_level(camera_gsd_m: float, field_gsd_m: float, top_level: int) -> int:
@@ -141,12 +160,18 @@ def field_digest(rgb: np.ndarray) -> str:
 
 
 def make_level_image(rgb_tile: np.ndarray, level: int) -> np.ndarray:
-    """Area-averaged (cv2.INTER_AREA) copy of a full-resolution tile at `level`."""
+    """Area-averaged (cv2.INTER_AREA) texture of a full-resolution tile at `level`.
+
+    The tile is first padded on the east side to padded_width() by replicating its last column;
+    the ground quad shows only the unpadded fraction width / padded_width of the texture.
+    """
     h, w = rgb_tile.shape[:2]
-    lw, lh = level_shape(w, h, level)
-    if (lw, lh) == (w, h):
-        return np.ascontiguousarray(rgb_tile)
-    return cv2.resize(rgb_tile, (lw, lh), interpolation=cv2.INTER_AREA)
+    pw = padded_width(w)
+    tile = rgb_tile if pw == w else cv2.copyMakeBorder(rgb_tile, 0, 0, 0, pw - w, cv2.BORDER_REPLICATE)
+    lw, lh = level_shape(pw, h, level)
+    if (lw, lh) == (pw, h):
+        return np.ascontiguousarray(tile)
+    return cv2.resize(tile, (lw, lh), interpolation=cv2.INTER_AREA)
 
 
 def _write_atomic_bmp(path: Path, rgb: np.ndarray) -> None:
@@ -178,7 +203,7 @@ class TextureCache:
         texture) between all bodies loaded from the same mesh file.
         """
         w_m, h_m = tile.width_px * self.field.gsd_m, tile.height_px * self.field.gsd_m
-        text = _QUAD_OBJ.format(w=w_m, h=h_m)
+        text = _QUAD_OBJ.format(w=w_m, h=h_m, u1=tile.width_px / padded_width(tile.width_px))
         path = self.dir / f"t{self.max_tile_px}_r{tile.row}_c{tile.col}_g{self.field.gsd_m!r}.obj"
         if not path.exists() or path.read_text() != text:
             tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")

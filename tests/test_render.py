@@ -1,0 +1,338 @@
+"""Ground world and rendering: geometry to the pixel, colours, label alignment, LOD, tiles, renderers."""
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pybullet as p
+import pytest
+
+import sim.render as render
+from sim.camera import CameraModel, CameraPose
+from sim.field import Field
+from sim.ground import (
+    TextureCache,
+    field_digest,
+    level_shape,
+    lod_level,
+    make_level_image,
+    max_level,
+    padded_width,
+    tile_grid,
+)
+from sim.render import to_cv2_inverse_map, world_to_image
+from sim.world import World
+
+SHARED_FIELD = Path(__file__).resolve().parents[2] / "shared/fields/potato-north"
+SMALL_CAM = CameraModel(image_width_px=160, image_height_px=120)  # focal 183.33 px
+PALETTE = np.array([[120, 80, 50], [30, 170, 40], [230, 210, 20]], np.uint8)
+_EGL_ERROR: list[str] = []
+
+
+def make_world(field: Field, renderer: str, cache: Path, **kw) -> World:
+    """A World, skipping the test cleanly where EGL cannot load here."""
+    if renderer == "egl" and _EGL_ERROR:
+        pytest.skip(_EGL_ERROR[0])
+    try:
+        return World(field, renderer, cache, **kw)
+    except RuntimeError as exc:
+        if renderer != "egl":
+            raise
+        _EGL_ERROR.append(f"EGL unavailable: {exc}")
+        pytest.skip(_EGL_ERROR[0])
+
+
+def coded_field(h: int = 300, w: int = 400, gsd: float = 0.01) -> Field:
+    """Each texel's colour encodes its own (col, row): R = col % 256, G = row % 256, B = high bits."""
+    cc, rr = np.meshgrid(np.arange(w), np.arange(h))
+    rgb = np.stack([cc % 256, rr % 256, (cc // 256) * 16 + rr // 256], -1).astype(np.uint8)
+    return Field("coded", rgb, np.zeros((h, w), np.uint8), gsd)
+
+
+def decode(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = rgb.astype(int)
+    return c[..., 0] + 256 * (c[..., 2] // 16), c[..., 1] + 256 * (c[..., 2] % 16)
+
+
+def pixel_centres_in_field(cap, camera: CameraModel) -> np.ndarray:
+    uu, vv = np.meshgrid(np.arange(camera.image_width_px) + 0.5, np.arange(camera.image_height_px) + 0.5)
+    return np.stack([uu, vv, np.ones_like(uu)], -1) @ cap.image_to_field.T
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("uavsim-cache")
+
+
+# ---------------------------------------------------------------- pure ground helpers
+
+
+def test_tile_grid_covers_raster_exactly():
+    tiles = tile_grid(10, 7, 4)
+    cover = np.zeros((7, 10), int)
+    for t in tiles:
+        cover[t.r0 : t.r1, t.c0 : t.c1] += 1
+        assert t.width_px <= 4 and t.height_px <= 4
+    assert (cover == 1).all()
+    assert len(tiles) == 6 and len(tile_grid(12000, 8000)) == 6
+    assert tiles[0].world_rect(7, 0.5) == (0.0, 1.5, 2.0, 3.5)  # row 0 is north
+    with pytest.raises(ValueError, match="max_tile_px"):
+        tile_grid(10, 10, 0)
+
+
+def test_lod_level_rule():
+    assert lod_level(0.01, 0.01, 10) == 0
+    assert lod_level(0.03, 0.01, 10) == 2  # log2(3) = 1.58 -> nearest power of two is 4 texels
+    assert lod_level(0.014, 0.01, 10) == 0
+    assert lod_level(0.015, 0.01, 10) == 1
+    assert lod_level(0.001, 0.01, 10) == 0  # finer than the field: full resolution
+    assert lod_level(10.0, 0.01, 3) == 3  # clamped to the coarsest level
+    with pytest.raises(ValueError, match="GSD"):
+        lod_level(0.0, 0.01, 3)
+    assert level_shape(4096, 3000, 2) == (1024, 750)
+    assert level_shape(4096, 3000, 12) == (4, 1)  # widths stay a multiple of 4 (EGL row alignment)
+    assert level_shape(320, 10, 4) == (20, 1) and level_shape(320, 10, 5) == (8, 1)
+    assert padded_width(300) == 320 and padded_width(4096) == 4096
+    assert max_level(4096, 1000) == 12
+
+
+def test_level_images_are_area_averages_and_cached(tmp_path):
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    field = Field("r", rgb, np.zeros((64, 96), np.uint8), 0.01)
+    assert (make_level_image(rgb[:, :64], 2) == cv2.resize(rgb[:, :64], (16, 16), interpolation=cv2.INTER_AREA)).all()
+    tc = TextureCache(field, tmp_path, max_tile_px=64)
+    tile = tile_grid(96, 64, 64)[1]  # 32 px wide: padded to 64 by repeating its last column
+    path = tc.path(tile, 1)
+    got = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+    assert got.shape == (32, 32, 3)
+    padded = np.concatenate([rgb[:, 64:], np.repeat(rgb[:, -1:], 32, axis=1)], axis=1)
+    assert (got == cv2.resize(padded, (32, 32), interpolation=cv2.INTER_AREA)).all()
+    mtime = path.stat().st_mtime_ns
+    assert TextureCache(field, tmp_path, max_tile_px=64).path(tile, 1).stat().st_mtime_ns == mtime  # reused
+    other = rgb.copy()
+    other[0, 0, 0] ^= 1
+    assert field_digest(other) != field_digest(rgb)
+
+
+# ---------------------------------------------------------------- renderer selection
+
+
+def test_renderer_argument_checked(cache):
+    field = coded_field(40, 60)
+    with pytest.raises(ValueError, match="renderer"):
+        World(field, "vulkan", cache)
+    with pytest.raises(ValueError, match="Field"):
+        World("not a field", "tiny", cache)
+
+
+def test_egl_missing_raises_or_falls_back(cache, monkeypatch):
+    field = coded_field(40, 60)
+    monkeypatch.setattr(render, "egl_plugin_path", lambda: None)
+    with pytest.raises(RuntimeError, match="EGL"):
+        World(field, "egl", cache)
+    with pytest.warns(RuntimeWarning, match="falling back to TinyRenderer"):
+        with World(field, "auto", cache) as w:
+            assert w.renderer == "tiny"
+            assert w.capture(SMALL_CAM, CameraPose(0.3, 0.2, 1.0)).rgb.shape == (120, 160, 3)
+
+
+def test_auto_prefers_egl_when_it_loads(cache):
+    field = coded_field(40, 60)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with World(field, "auto", cache) as w:
+            loaded = w.renderer
+    if loaded == "tiny":
+        assert any("falling back" in str(c.message) for c in caught)
+    else:
+        assert loaded == "egl" and not caught
+
+
+# ---------------------------------------------------------------- geometry, colours, labels
+
+RENDERERS = ["tiny", "egl"]
+
+
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_pixels_sample_the_texel_under_their_centre(renderer, cache):
+    """A coordinate-coded texture tells which texel every pixel shows: the one under its centre."""
+    field = coded_field()
+    with make_world(field, renderer, cache, lod=False, max_tile_px=128) as w:  # 12 tiles of unequal size
+        for z, yaw in [(1.0, 0.3), (0.8, 0.7), (1.3, -2.0)]:  # GSD <= field GSD: no minification
+            cap = w.capture(SMALL_CAM, CameraPose(2.0, 1.5, z, yaw))
+            col, row = decode(cap.rgb)
+            pts = pixel_centres_in_field(cap, SMALL_CAM)
+            hit = (col == np.floor(pts[..., 0])) & (row == np.floor(pts[..., 1]))
+            # TinyRenderer samples nearest exactly; EGL filters bilinearly, which on this linear code
+            # rounds to the same texel except at wrap-arounds of the code and at tile edges.
+            assert hit.mean() > (0.999 if renderer == "tiny" else 0.97), (z, yaw, hit.mean())
+
+
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_flat_ground_keeps_texture_colour(renderer, cache):
+    rgb = np.empty((200, 300, 3), np.uint8)
+    rgb[:] = (123, 201, 37)
+    rgb[:, 150:] = (250, 12, 90)
+    field = Field("flat", rgb, np.zeros((200, 300), np.uint8), 0.01)
+    with make_world(field, renderer, cache) as w:
+        for z in (SMALL_CAM.altitude_for_gsd(0.01), SMALL_CAM.altitude_for_gsd(0.03)):
+            cap = w.capture(SMALL_CAM, CameraPose(0.8, 1.0, z, 0.4))
+            inside = cv2.erode((cap.labels != 255).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+            left = pixel_centres_in_field(cap, SMALL_CAM)[..., 0] < 140
+            diff = np.abs(cap.rgb.astype(int) - [123, 201, 37])[inside & left]
+            assert diff.size and diff.max() <= 1, diff.max()
+
+
+def _red_centroid(rgb: np.ndarray, around: tuple[float, float], radius: int = 12) -> tuple[float, float]:
+    u0, v0 = int(around[0]), int(around[1])
+    win = rgb[v0 - radius : v0 + radius + 1, u0 - radius : u0 + radius + 1].astype(float)
+    weight = np.clip(win[..., 0] - win[..., 1], 0, None)
+    weight[weight < 0.05 * weight.max()] = 0
+    vv, uu = np.mgrid[v0 - radius : v0 + radius + 1, u0 - radius : u0 + radius + 1] + 0.5
+    return float((uu * weight).sum() / weight.sum()), float((vv * weight).sum() / weight.sum())
+
+
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_marker_appears_at_its_projection(renderer, cache):
+    rgb = np.full((300, 400, 3), 128, np.uint8)
+    r0, c0 = 110, 240  # a 9 x 9 texel red square; its centre is field pixel (244.5, 114.5)
+    rgb[r0 : r0 + 9, c0 : c0 + 9] = (255, 0, 0)
+    field = Field("marker", rgb, np.zeros((300, 400), np.uint8), 0.01)
+    mx, my = field.pixel_to_world(c0 + 4.5, r0 + 4.5)
+    with make_world(field, renderer, cache) as w:
+        for gsd, yaw, dx, dy in [(0.01, 0.0, -0.3, 0.2), (0.02, 0.9, 0.4, -0.3), (0.03, -2.4, -0.5, -0.4)]:
+            pose = CameraPose(mx + dx, my + dy, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            cap = w.capture(SMALL_CAM, pose)
+            expected = world_to_image(SMALL_CAM, pose, mx, my)
+            got = _red_centroid(cap.rgb, expected)
+            assert math.dist(got, expected) < 1.0, (gsd, yaw, got, expected)
+
+
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_rgb_and_labels_line_up(renderer, cache):
+    rng = np.random.default_rng(3)
+    blocks = rng.integers(0, 3, (15, 20), dtype=np.uint8)
+    labels = np.kron(blocks, np.ones((20, 20), np.uint8))
+    labels[:, 197:203] = 2  # a thin stripe
+    field = Field("classes", PALETTE[labels], labels, 0.01)
+    with make_world(field, renderer, cache, max_tile_px=128) as w:
+        for gsd, yaw in [(0.01, 0.5), (0.03, 0.0), (0.02, -1.2)]:
+            pose = CameraPose(2.1, 1.4, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            cap = w.capture(SMALL_CAM, pose)
+            dist = np.linalg.norm(cap.rgb[:, :, None, :].astype(float) - PALETTE[None, None].astype(float), axis=-1)
+            seen = dist.argmin(-1)
+            lab = cap.labels
+            ok_area = np.zeros_like(lab, dtype=bool)
+            for k in range(3):  # pixels whose 5 x 5 neighbourhood is one class
+                ok_area |= cv2.erode((lab == k).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+            assert ok_area.mean() > 0.15
+            agree = (seen == lab)[ok_area].mean()
+            assert agree > 0.995, (gsd, yaw, agree)
+
+
+def test_capture_fields(cache):
+    field = coded_field(60, 80)
+    with World(field, "tiny", cache) as w:
+        pose = CameraPose(0.4, 0.3, 1.0, 0.2)
+        cap = w.capture(SMALL_CAM, pose, time_s=12.5)
+        assert cap.rgb.shape == (120, 160, 3) and cap.rgb.dtype == np.uint8
+        assert cap.labels.shape == (120, 160) and cap.labels.dtype == np.uint8
+        assert cap.pose == pose and cap.time_s == 12.5
+        assert cap.gsd_m == pytest.approx(SMALL_CAM.gsd(1.0))
+        assert cap.image_to_field == pytest.approx(render.image_to_field_matrix(field, SMALL_CAM, pose))
+        assert set(np.unique(cap.labels)) == {0, 255}  # field and outside
+        with pytest.raises(ValueError, match="altitude"):
+            w.capture(SMALL_CAM, CameraPose(0.4, 0.3, -1.0))
+    with pytest.raises(RuntimeError, match="closed"):
+        w.capture(SMALL_CAM, pose)
+
+
+# ---------------------------------------------------------------- ground bodies
+
+
+def test_ground_bodies_collide_at_z0_everywhere(cache):
+    field = coded_field(200, 300)
+    with World(field, "tiny", cache, max_tile_px=64) as w:
+        assert len(w.ground.body_ids) == 20
+        for body in w.ground.body_ids:
+            (lo, hi) = p.getAABB(body, physicsClientId=w.client)
+            assert hi[2] == pytest.approx(0.0, abs=0.02)  # AABB includes a small margin
+        xs = [0.01, 0.64 - 1e-4, 1.28 + 1e-4, 2.99, 1.5]  # incl. points 0.1 mm from tile seams
+        ys = [0.01, 0.72 + 1e-4, 1.36 - 1e-4, 1.99, 1.0]
+        for x, y in zip(xs, ys):
+            hit = p.rayTest([x, y, 2.0], [x, y, -2.0], physicsClientId=w.client)[0]
+            assert hit[0] in w.ground.body_ids and hit[3][2] == pytest.approx(0.0, abs=1e-4)
+        miss = p.rayTest([3.5, 1.0, 2.0], [3.5, 1.0, -2.0], physicsClientId=w.client)[0]
+        assert miss[0] == -1  # outside the field
+
+
+# ---------------------------------------------------------------- level of detail
+
+
+def noise_field() -> Field:
+    rng = np.random.default_rng(1)
+    return Field("noise", rng.integers(0, 256, (600, 800, 3), dtype=np.uint8), np.zeros((600, 800), np.uint8), 0.005)
+
+
+def _error_vs_area_reference(world: World, field: Field, gsd: float, yaw: float) -> float:
+    pose = CameraPose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+    cap = world.capture(SMALL_CAM, pose)
+    k = gsd / field.gsd_m
+    small = cv2.resize(field.rgb, (round(field.width_px / k), round(field.height_px / k)), interpolation=cv2.INTER_AREA)
+    to_small = np.diag([small.shape[1] / field.width_px, small.shape[0] / field.height_px, 1.0])
+    ref = cv2.warpAffine(
+        small,
+        to_cv2_inverse_map(to_small @ cap.image_to_field),
+        (SMALL_CAM.image_width_px, SMALL_CAM.image_height_px),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+    )
+    inside = cap.labels != 255
+    return float(np.abs(cap.rgb.astype(float) - ref)[inside].mean())
+
+
+@pytest.mark.parametrize("renderer", RENDERERS)
+def test_lod_render_matches_area_average(renderer, cache):
+    """GSD 3 cm/px over a 0.5 cm/px noise field: LOD tracks the area average, nearest sampling aliases."""
+    field = noise_field()
+    with make_world(field, renderer, cache, lod=True) as w:
+        err_lod = [_error_vs_area_reference(w, field, 0.03, yaw) for yaw in (0.0, 0.5)]
+    with make_world(field, renderer, cache, lod=False) as w:
+        err_full = [_error_vs_area_reference(w, field, 0.03, yaw) for yaw in (0.0, 0.5)]
+    if renderer == "tiny":  # measured: ~7 vs ~63 grey levels
+        assert max(err_lod) < 0.25 * min(err_full), (err_lod, err_full)
+    else:  # EGL mipmaps in hardware; LOD must not make it worse than that by much (~5.8 vs ~5.5)
+        assert max(err_lod) < 1.25 * max(err_full) and max(err_lod) < 10, (err_lod, err_full)
+
+
+def test_lod_binds_only_when_level_changes(cache):
+    field = noise_field()
+    with World(field, "tiny", cache, max_tile_px=256) as w:
+        g = w.ground
+        pose = CameraPose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(0.02), 0.0)
+        w.capture(SMALL_CAM, pose)
+        assert g.binds > len(g.tiles)  # initial overview binds plus the new level
+        before = g.binds
+        w.capture(SMALL_CAM, CameraPose(2.05, 1.45, pose.z, 0.0))  # same tiles, same level
+        assert g.binds == before  # nothing rebound
+        w.capture(SMALL_CAM, CameraPose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(0.01), 0.0))
+        assert g.binds > before
+        assert g.bind_for_view(0.01) > 0  # the tiles outside that footprint change level now
+        assert g.bind_for_view(0.01) == 0
+        levels = {t.bound_level for t in g.tiles if t.bound_level >= 0}
+        assert 1 in levels  # 1 cm camera over 0.5 cm texels
+
+
+def test_real_field_renders_plausibly(cache):
+    """On the real potato field, a 1 cm/px capture resembles the area-averaged orthomosaic."""
+    if not (SHARED_FIELD / "rgb.jpg").exists():
+        pytest.skip(f"no shared field at {SHARED_FIELD}")
+    bgr = cv2.imread(str(SHARED_FIELD / "rgb.jpg"))[:1200, :1600]
+    labels = cv2.imread(str(SHARED_FIELD / "labels.png"), cv2.IMREAD_UNCHANGED)[:1200, :1600]
+    field = Field("potato-crop", np.ascontiguousarray(bgr[:, :, ::-1]), np.ascontiguousarray(labels), 0.0028)
+    with World(field, "tiny", cache) as w:
+        err = _error_vs_area_reference(w, field, 0.01, 0.3)
+    assert err < 12, err
