@@ -18,8 +18,12 @@ max_tracking_error_m (2), a non-finite state, or a leg not settling within settl
 after its reference ended all raise FlightDiverged; telemetry flown so far stays in
 self.telemetry and the simulator refuses further commands.
 
-Loop cost: two PyBullet state reads, six force/torque calls and one stepSimulation per step,
-and the controller in plain floats; the reference is Ruckig's at_time (about 0.5 us).
+Loop cost per 1/240 s step: two PyBullet state reads, four rotor forces (drag included) and one
+yaw torque, one stepSimulation, and the controller at the full physics rate in plain floats;
+the reference is Ruckig's at_time (about 0.5 us), the jerk feed-forward its backward difference.
+Telemetry appends one tuple every 240 / rate steps.  numSolverIterations (10 for an own client)
+made no measurable difference in flight (no contacts); sleeping is disabled for the vehicle so
+a long wait on the ground cannot freeze it.
 """
 from __future__ import annotations
 
@@ -363,15 +367,17 @@ def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0
 def benchmark_flight(nx: int = 10, ny: int = 10, spacing_m: float = 5.0, altitude_m: float = 10.0) -> dict:
     """Fly a lawnmower (default 100 waypoints, 5 m apart, 10 m altitude) and time it.
 
-    Returns physics_steps_per_s (wall), flight_rtf (simulated s per wall s), the step count,
+    Returns physics_steps_per_s (wall), flight_rtf (simulated s per wall s),
+    physics_steps_per_cpu_s (per second of this process's CPU time), the step count,
     simulated and wall seconds, tracking statistics and the flown-vs-Ruckig margins.
     """
     sim = FlightSim(home=(0.0, 0.0))
     try:
         wps = lawnmower(nx, ny, spacing_m, altitude_m)
-        t_wall = time.perf_counter()
+        t_wall, t_cpu = time.perf_counter(), time.process_time()
         results = [sim.fly_to(wp) for wp in wps]
         wall = time.perf_counter() - t_wall
+        cpu = time.process_time() - t_cpu
         stats = sim.telemetry.tracking_stats("flight")
         margins = [r.flown_s - r.ruckig_duration_s for r in results]
         return {
@@ -381,6 +387,8 @@ def benchmark_flight(nx: int = 10, ny: int = 10, spacing_m: float = 5.0, altitud
             "wall_s": wall,
             "physics_steps_per_s": sim.physics_steps / wall,
             "flight_rtf": sim.time_s / wall,
+            # CPU time of this process: what the loop costs when other work shares the cores.
+            "physics_steps_per_cpu_s": sim.physics_steps / cpu if cpu > 0 else float("nan"),
             "tracking_median_m": stats["median_m"],
             "tracking_p95_m": stats["p95_m"],
             "tracking_max_m": sim.max_tracking_error_m,

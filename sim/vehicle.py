@@ -6,7 +6,10 @@ Physics (applied every physics step, the caller steps the world):
 - each thrust acts along the body z axis at the rotor's position (applyExternalForce,
   LINK_FRAME), so roll and pitch torques come from the lever arms, not from a shortcut;
 - the rotors' drag torques (k_m / k_f times the thrust, sign by spin direction) yaw the body;
-- a linear aerodynamic drag, anisotropic in the body frame, opposes the velocity.
+- a linear aerodynamic drag, anisotropic in the body frame, opposes the velocity.  At mapping
+  speeds it is mostly rotor drag (blade flapping, induced drag), so it acts at the rotor hubs:
+  a quarter at each, in the same applyExternalForce call as that rotor's thrust.  Being 5 cm
+  above the centre of mass, it also makes the small nose-up moment real rotor drag makes.
 
 Body frame: x forward, y left, z up, origin at the centre of mass.  Yaw 0 = body x along
 world east, which is also the camera's yaw convention (sim/camera.py).
@@ -205,6 +208,15 @@ class Quadrotor:
         yaw_torque = 0.0
         ktau = self.yaw_torque_per_n
         rpos = self.rotor_positions
+        if rot is None:
+            rot = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        vx, vy, vz = vel
+        # Body-frame drag, shared by the four rotor hubs (see the module docstring).
+        cx, cy, cz = self.drag
+        dx = -0.25 * cx * (r00 * vx + r10 * vy + r20 * vz)
+        dy = -0.25 * cy * (r01 * vx + r11 * vy + r21 * vz)
+        dz = -0.25 * cz * (r02 * vx + r12 * vy + r22 * vz)
         for i in range(4):
             f = thrusts[i] + alpha * (commands[i] - thrusts[i])
             if f < lo:
@@ -213,15 +225,7 @@ class Quadrotor:
                 f = hi
             thrusts[i] = f
             yaw_torque += ktau[i] * f
-            force(body, -1, (0.0, 0.0, f), rpos[i], lf, physicsClientId=cid)
-        if rot is None:
-            rot = rotation_from_quaternion(quat[0], quat[1], quat[2], quat[3])
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
-        vx, vy, vz = vel
-        # Body-frame velocity -> body-frame drag, applied at the CoM in the link frame.
-        cx, cy, cz = self.drag
-        force(body, -1, (-cx * (r00 * vx + r10 * vy + r20 * vz), -cy * (r01 * vx + r11 * vy + r21 * vz),
-                         -cz * (r02 * vx + r12 * vy + r22 * vz)), (0.0, 0.0, 0.0), lf, physicsClientId=cid)
+            force(body, -1, (dx, dy, f + dz), rpos[i], lf, physicsClientId=cid)
         # World-frame torque about the body z axis (LINK_FRAME torques on a base are unreliable
         # across PyBullet versions, so rotate it ourselves).
         self._torque(body, -1, (yaw_torque * r02, yaw_torque * r12, yaw_torque * r22), self._world_frame,
