@@ -1,0 +1,113 @@
+"""Offline initialisation of the decision function on an init field with ground truth.
+
+For every h_max region of the init field the camera is placed (nothing is flown: this happens
+before the mission, on another field) at the region's waypoint and at every waypoint of the
+descent plan at each lower level; the images are rendered by the same World and segmented by
+the same network as in the mission, and each level's (sigma, mIoU) over the region goes to
+planner.initialisation.  The result is cached per (init field, weights, camera, levels).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from perception.inference import Segmenter
+from planner.altitudes import AltitudeLevels
+from planner.coverage import PlanWaypoint, Rect, field_lawnmower, footprint_rect
+from planner.initialisation import InitialisationData, initialise
+from sim.atomic import atomic_path
+from sim.camera import CameraModel, CameraPose
+from sim.field import IGNORE, Field
+from sim.ground import default_cache_dir, field_digest
+from sim.region import observe_region
+from sim.world import World
+
+CACHE_VERSION = 1
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def cache_key(field: Field, weights_id: str, camera: CameraModel, levels: AltitudeLevels) -> str:
+    """Hash of everything the initialisation data depends on."""
+    payload = {
+        "version": CACHE_VERSION,
+        "field_rgb": field_digest(field.rgb),
+        "field_labels": hashlib.sha1(np.ascontiguousarray(field.labels)).hexdigest()[:20],
+        "gsd_m": field.gsd_m,
+        "weights": weights_id,
+        "camera": asdict(camera),
+        "levels_cm": list(levels.gsd_cm),
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def check_has_ground_truth(field: Field, role: str) -> None:
+    """An init field must carry labels: I needs ground truth."""
+    if not np.any(field.labels != IGNORE):
+        raise ValueError(f"{role} {field.name!r} has no ground-truth labels (all pixels are 255): "
+                         "the initialisation needs a labelled field")
+
+
+class RegionObserver:
+    """observe(waypoints, gsd) for planner.initialisation: render, segment, pool over the region."""
+
+    def __init__(self, world: World, segmenter: Segmenter, camera: CameraModel, regions: list[Rect]) -> None:
+        self.world, self.segmenter, self.camera, self.regions = world, segmenter, camera, regions
+        self.images = 0
+
+    def region_of(self, waypoint: PlanWaypoint) -> Rect:
+        """The h_max region whose footprint contains the first waypoint of a plan."""
+        for rect in self.regions:
+            if rect.contains_point(waypoint.x, waypoint.y, tol=1e-6):
+                return rect
+        raise ValueError(f"waypoint ({waypoint.x:.2f}, {waypoint.y:.2f}) lies in no h_max region")
+
+    def __call__(self, waypoints: list[PlanWaypoint], gsd_m: float) -> tuple[float, float]:
+        rect = self.region_of(waypoints[0])
+        captures = [self.world.capture(self.camera, CameraPose(w.x, w.y, w.z, w.yaw)) for w in waypoints]
+        predictions = self.segmenter.segment([c.rgb for c in captures])
+        self.images += len(captures)
+        obs = observe_region(captures, predictions, self.world.field, rect)
+        return obs.sigma, obs.miou
+
+
+def initialisation_data(
+    field: Field,
+    levels: AltitudeLevels,
+    segmenter: Segmenter,
+    renderer: str = "auto",
+    cache_dir: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[InitialisationData, bool]:
+    """(data, from_cache): the O and I sets of `field`, computed once and cached on disk."""
+    check_has_ground_truth(field, "init field")
+    weights_id = file_sha256(segmenter.weights_path) if segmenter.weights_path else "in-memory"
+    key = cache_key(field, weights_id, levels.camera, levels)
+    cache_file = Path(cache_dir or default_cache_dir()) / "init" / f"{field.name}-{key}.json"
+    if cache_file.is_file():
+        try:
+            return InitialisationData.load(cache_file), True
+        except ValueError:
+            cache_file.unlink()  # stale or corrupt cache entry: recompute
+    camera = levels.camera
+    plan = field_lawnmower(camera, field.width_m, field.height_m, levels.h_max)
+    with World(field, renderer=renderer, cache_dir=cache_dir) as world:
+        observer = RegionObserver(world, segmenter, camera, [footprint_rect(camera, w) for w in plan])
+        data = initialise(levels, field.width_m, field.height_m, observer,
+                          meta={"init_field": field.name, "weights_sha256": weights_id, "images": 0},
+                          progress=progress)
+        data.meta["images"] = observer.images
+    with atomic_path(cache_file) as tmp:
+        tmp.write_text(data.to_json())
+    return data, False

@@ -1,0 +1,74 @@
+"""What a set of images says about one ground rectangle: its semantic ratio and accuracy.
+
+A descent's sub-lawnmower footprints may reach past the parent footprint; only pixels whose
+ground point lies inside the parent rectangle count, so sigma at h' and sigma at h_max describe
+the same ground.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from perception.metrics import CLASSES_OF_INTEREST, confusion_matrix, scores_from_confusion
+from planner.coverage import Rect
+from sim.capture import Capture
+from sim.field import Field
+
+
+def pixels_inside(capture: Capture, field: Field, rect: Rect) -> np.ndarray:
+    """H x W bool mask of image pixels whose centre projects inside `rect` (world metres)."""
+    h, w = capture.labels.shape
+    image_to_world = field.pixel_to_world_matrix() @ capture.image_to_field
+    u = np.arange(w) + 0.5
+    v = np.arange(h) + 0.5
+    a = image_to_world
+    # nadir: the map is affine, so x and y are sums of a row term and a column term
+    x = a[0, 0] * u[None, :] + a[0, 1] * v[:, None] + a[0, 2]
+    y = a[1, 0] * u[None, :] + a[1, 1] * v[:, None] + a[1, 2]
+    return (x >= rect.x0) & (x < rect.x1) & (y >= rect.y0) & (y < rect.y1)
+
+
+@dataclass(frozen=True)
+class RegionObservation:
+    """Vegetation ratio of the predictions over a rectangle and, with ground truth, its confusion matrix."""
+
+    sigma: float
+    pixels: int
+    confusion: np.ndarray
+
+    @property
+    def miou(self) -> float:
+        return scores_from_confusion(self.confusion).miou
+
+
+def observe_region(
+    captures: Sequence[Capture],
+    predictions: Sequence[np.ndarray],
+    field: Field,
+    rect: Rect,
+    classes: Sequence[int] = CLASSES_OF_INTEREST,
+    num_classes: int = 3,
+) -> RegionObservation:
+    """Pool the images' pixels that fall inside `rect` and the field: sigma of the predictions, confusion vs truth.
+
+    The inside mask is geometric (rect clipped to the field's extent), never taken from the
+    ground truth, so the same function serves the mission, where sigma must not see labels.
+    """
+    clipped = rect.intersection(Rect(0.0, 0.0, field.width_m, field.height_m))
+    if clipped is None:
+        raise ValueError(f"region {rect} lies outside the field {field.name!r}")
+    if len(captures) != len(predictions) or not captures:
+        raise ValueError(f"need one prediction per capture (got {len(captures)} captures, {len(predictions)} predictions)")
+    interest = 0
+    total = 0
+    conf = np.zeros((num_classes, num_classes + 1), dtype=np.int64)
+    for cap, pred in zip(captures, predictions):
+        inside = pixels_inside(cap, field, clipped)
+        sel = pred[inside]
+        total += int(sel.size)
+        interest += int(np.isin(sel, classes).sum())
+        conf += confusion_matrix(cap.labels[inside], sel, num_classes)
+    sigma = interest / total if total else 0.0
+    return RegionObservation(sigma=float(sigma), pixels=total, confusion=conf)
