@@ -135,8 +135,10 @@ class FlightSim:
         self.home = (float(home[0]), float(home[1]))
         self.vehicle = Quadrotor(self.client, self.params, position=self.home, yaw=0.0, dt_s=self.dt_s)
         self.controller = SE3Controller(self.params, controller_gains)
-        self.telemetry = Telemetry(telemetry_rate_hz)
+        Telemetry(telemetry_rate_hz)  # validates the rate
+        # Samples fall on physics steps: the recorded rate is 240 / round(240 / requested) Hz.
         self._telemetry_every = max(1, int(round(1.0 / (telemetry_rate_hz * self.dt_s))))
+        self.telemetry = Telemetry(1.0 / (self._telemetry_every * self.dt_s))
 
         self.physics_steps = 0
         self.flight_s = 0.0

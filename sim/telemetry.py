@@ -1,13 +1,14 @@
 """Flight telemetry: fixed-rate samples of state, reference, rotor thrusts and tracking error.
 
-Samples are appended as plain tuples (cheap inside the physics loop) and turned into numpy
-arrays on demand.  Files are written atomically (temporary file in the same folder, then
+Samples are appended to a flat array.array of doubles (cheap inside the physics loop, 184 bytes
+a sample, so an hour at 20 Hz is about 13 MB) and turned into numpy arrays on demand.  Files are written atomically (temporary file in the same folder, then
 os.replace) so a crash never leaves a half-written log.
 """
 from __future__ import annotations
 
 import math
 import os
+from array import array
 import tempfile
 from pathlib import Path
 
@@ -46,24 +47,23 @@ class Telemetry:
         if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"telemetry rate_hz must be a finite number > 0, got {rate_hz!r}")
         self.rate_hz = float(rate_hz)
-        self.rows: list[tuple] = []
+        self._data = array("d")
+        self._extend = self._data.extend
 
     def __len__(self) -> int:
-        return len(self.rows)
+        return len(self._data) // len(COLUMNS)
 
     def record(self, t: float, pos, quat, vel, ref_pos, ref_vel, thrusts, error_m: float, phase: int,
                leg: int) -> None:
         """Append one sample; quat is xyzw, phase a PHASE_CODES value, leg the leg index (-1: none)."""
         roll, pitch, yaw = euler_from_quaternion(quat[0], quat[1], quat[2], quat[3])
-        self.rows.append((t, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], roll, pitch, yaw,
+        self._extend((t, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], roll, pitch, yaw,
                           ref_pos[0], ref_pos[1], ref_pos[2], ref_vel[0], ref_vel[1], ref_vel[2],
                           thrusts[0], thrusts[1], thrusts[2], thrusts[3], error_m, phase, leg))
 
     def table(self) -> np.ndarray:
         """All samples as an N x len(COLUMNS) float array."""
-        if not self.rows:
-            return np.zeros((0, len(COLUMNS)))
-        return np.asarray(self.rows, dtype=float)
+        return np.frombuffer(self._data, dtype=np.float64).reshape(-1, len(COLUMNS)).copy()
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Named arrays: t (N), position/velocity/attitude_rpy/ref_position/ref_velocity (N x 3),

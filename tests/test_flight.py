@@ -186,3 +186,21 @@ def test_benchmark_flight_reports_numbers():
     assert out["waypoints"] == 2 and out["physics_steps"] > 1000
     assert out["physics_steps_per_s"] > 0 and out["flight_rtf"] > 0
     assert out["sim_s"] == pytest.approx(out["physics_steps"] / 240.0)
+
+
+def test_telemetry_rate_falls_on_physics_steps_and_attitude_matches_pybullet():
+    from sim.telemetry import Telemetry, euler_from_quaternion
+
+    sim = FlightSim(telemetry_rate_hz=50.0)  # 240 / 50 = 4.8 -> every 5 steps = 48 Hz
+    assert sim.telemetry.rate_hz == pytest.approx(48.0)
+    sim.close()
+    q = p.getQuaternionFromEuler((0.2, -0.3, 2.5))
+    assert euler_from_quaternion(*q) == pytest.approx(p.getEulerFromQuaternion(q), abs=1e-9)
+    tel = Telemetry(10.0)
+    assert len(tel) == 0 and tel.arrays()["thrusts"].shape == (0, 4)
+    tel.record(0.5, (1, 2, 3), q, (0, 0, 1), (1, 2, 3.1), (0, 0, 0), (1, 2, 3, 4), 0.1, PHASE_CODES["planning"], 7)
+    arr = tel.arrays()
+    assert arr["position"].tolist() == [[1.0, 2.0, 3.0]] and arr["leg"].tolist() == [7]
+    assert arr["attitude_rpy"][0] == pytest.approx([0.2, -0.3, 2.5])
+    assert tel.tracking_stats("planning")["max_m"] == pytest.approx(0.1)
+    assert tel.tracking_stats("flight")["samples"] == 0
