@@ -62,7 +62,7 @@ class FieldConfig:
     plant_spacing_jitter: float = 0.22  # relative standard deviation of in-row spacing
     plant_lateral_jitter_m: float = 0.012
     gap_probability: float = 0.09  # missing plant probability (gaps come in runs)
-    plant_diameter_m: tuple[float, float] = (0.05, 0.25)
+    plant_diameter_m: tuple[float, float] = (0.05, 0.27)
     tramline_rows: int = 24  # a pair of wheel tracks every this many rows
     track_width_m: float = 0.38
     track_gauge_m: float = 1.5
@@ -133,7 +133,7 @@ def _palette() -> tuple[np.ndarray, np.ndarray]:
     rgb = np.zeros((256, 3), float)
     cls = np.full(256, SOIL, np.uint8)
     # sugar beet: a fairly dark, slightly bluish green, bright where leaves catch the light
-    rgb[_CROP_LO : _CROP_LO + _CROP_N] = _lerp_colours((34, 56, 30), (74, 112, 56), (136, 170, 100), _CROP_N)
+    rgb[_CROP_LO : _CROP_LO + _CROP_N] = _lerp_colours((40, 60, 36), (80, 110, 62), (142, 166, 110), _CROP_N)
     cls[_CROP_LO : _CROP_LO + _CROP_N] = CROP
     weeds = [
         ((48, 62, 40), (98, 118, 78), (160, 176, 132)),  # broad-leaf (Chenopodium-like, mealy grey-green)
@@ -221,7 +221,7 @@ def _make_rows(rng: np.random.Generator, cfg: FieldConfig, w: int, h: int, gsd: 
 
 def _leaf_polygons(
     cu: np.ndarray, cv: np.ndarray, ang: np.ndarray, start: np.ndarray, length: np.ndarray,
-    width: np.ndarray, widest: np.ndarray, n_side: int = 7,
+    width: np.ndarray, widest: np.ndarray, n_side: int = 7, rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Convex leaf blades as polygons (n x (2 n_side + 2) x 2, float px) and their lit halves.
 
@@ -238,6 +238,8 @@ def _leaf_polygons(
     )
     s = start[:, None] + t * length[:, None]
     hw = 0.5 * width[:, None] * prof
+    if rng is not None:  # wavy, irregular margins
+        hw = hw * rng.uniform(0.8, 1.12, hw.shape)
     ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
     # axis point + normal offset
     ax_u, ax_v = cu[:, None] + s * ca, cv[:, None] + s * sa
@@ -303,65 +305,90 @@ def _soil_and_light(
     gy, gx = np.mgrid[0:lh, 0:lw].astype(np.float32)
     illum += (0.02 * (gx / lw - 0.5) * rng.choice([-1.0, 1.0])).astype(np.float32)
 
-    # relief at work resolution: clods (thresholded small-scale noise), fine crumbs, cracks
-    crumbs = _fbm(rng, (hh, ww), [0.008 / wpx, 0.02 / wpx], [0.7, 1.0])
-    clod_n = _fbm(rng, (hh, ww), [0.025 / wpx, 0.06 / wpx, 0.15 / wpx], [1.0, 0.6, 0.35])
-    clods = np.clip((clod_n - 0.35) * 1.6, 0.0, 1.0)
-    rel = 0.35 * crumbs + clods + 0.4 * _grid_noise(rng, (hh, ww), 0.4 / wpx)
-    n1 = _grid_noise(rng, (hh, ww), 0.14 / wpx) + 0.3 * _grid_noise(rng, (hh, ww), 0.04 / wpx)
-    n2 = _grid_noise(rng, (hh, ww), 0.3 / wpx) + 0.3 * _grid_noise(rng, (hh, ww), 0.06 / wpx)
-    crack_w = 0.07
-    cracks = np.maximum(np.exp(-np.square(n1 / crack_w)), 0.8 * np.exp(-np.square(n2 / crack_w)))
-    dry_w = _upsample(dry_cracks, (hh, ww))
-    cracks *= dry_w
-    del n1, n2, crumbs
+    # relief at work resolution: clods (thresholded small-scale noise), fine crumbs, cracks.
+    # In-place float32 arithmetic: this is the costliest raster part of the generator.
+    rel = _fbm(rng, (hh, ww), [0.008 / wpx, 0.02 / wpx], [0.7, 1.0])
+    rel *= np.float32(0.35)
+    clods = _fbm(rng, (hh, ww), [0.015 / wpx, 0.04 / wpx, 0.12 / wpx], [1.0, 0.6, 0.3])
+    clods -= np.float32(0.35)
+    clods *= np.float32(1.6)
+    np.clip(clods, 0.0, 1.0, out=clods)
+    rel += clods
+    broad = _grid_noise(rng, (hh, ww), 0.4 / wpx)
+    cracks = _crack_lines(rng, (hh, ww), 0.12 / wpx, 0.045)
+    np.maximum(cracks, np.float32(0.8) * _crack_lines(rng, (hh, ww), 0.3 / wpx, 0.045), out=cracks)
+    cracks *= _upsample(dry_cracks, (hh, ww))
 
-    # drill slits and wheel tracks as poly-lines along the rows
+    # drill slits and wheel tracks (with tread bars) drawn as lines along the rows
     slits = np.zeros((hh, ww), np.uint8)
     tracks = np.zeros((hh, ww), np.uint8)
+    tread = np.zeros((hh, ww), np.uint8)
     a_s = np.linspace(rows.a_min, rows.a_max, max(8, int((rows.a_max - rows.a_min) / (1.0 / gsd)) + 2))
-    n_rows = len(rows.offsets)
     slit_th = max(1, int(round(0.025 / wpx)))
-    track_th = max(1, int(round(cfg.track_width_m / wpx)))
+    track_w = cfg.track_width_m / gsd
     tram_start = int(rng.integers(0, max(1, cfg.tramline_rows)))
-    for k in range(n_rows):
+    bar_a = np.arange(rows.a_min, rows.a_max, 0.09 / gsd)
+    for k in range(len(rows.offsets)):
         c = rows.across(np.full(len(a_s), k), a_s)
         u, v = rows.to_uv(a_s, c)
-        pts = _to_fixed(np.stack([u / f, v / f], axis=-1))
-        cv2.polylines(slits, [pts], False, 255, slit_th, cv2.LINE_8, _SHIFT)
+        cv2.polylines(slits, [_to_fixed(np.stack([u / f, v / f], axis=-1))], False, 255, slit_th, cv2.LINE_8, _SHIFT)
         if cfg.tramline_rows > 0 and (k - tram_start) % cfg.tramline_rows == 0:
             for off in (0.5 * rows.spacing, 0.5 * rows.spacing + cfg.track_gauge_m / gsd):
                 u, v = rows.to_uv(a_s, c + off)
-                pts = _to_fixed(np.stack([u / f, v / f], axis=-1))
-                cv2.polylines(tracks, [pts], False, 255, track_th, cv2.LINE_8, _SHIFT)
-    slits_f = cv2.GaussianBlur(slits, (0, 0), max(0.8, 0.015 / wpx)).astype(np.float32) * (1.0 / 255.0)
-    tracks_f = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx)).astype(np.float32) * (1.0 / 255.0)
-    # tread marks across the track
-    yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32) if hh * ww < 2_000_000 else _coords(hh, ww)
-    along = (xx * math.cos(rows.theta) + yy * math.sin(rows.theta)) * wpx
-    tread = np.sin(along * np.float32(2.0 * math.pi / 0.09))
-    del xx, yy, along
+                th = max(1, int(round(track_w / f)))
+                cv2.polylines(tracks, [_to_fixed(np.stack([u / f, v / f], axis=-1))], False, 255, th, cv2.LINE_8, _SHIFT)
+                # chevron tread bars across the track
+                cb = rows.across(np.full(len(bar_a), k), bar_a) + off
+                p0 = np.stack(rows.to_uv(bar_a, cb - 0.45 * track_w), axis=-1) / f
+                pm = np.stack(rows.to_uv(bar_a + 0.25 * track_w, cb), axis=-1) / f
+                p1 = np.stack(rows.to_uv(bar_a, cb + 0.45 * track_w), axis=-1) / f
+                bars = np.stack([p0, pm, p1], axis=1)
+                cv2.polylines(tread, list(_to_fixed(bars)), False, 255, max(1, int(round(0.02 / wpx))), cv2.LINE_8, _SHIFT)
+    slits_f = cv2.GaussianBlur(slits, (0, 0), max(0.8, 0.015 / wpx)).astype(np.float32)
+    slits_f *= np.float32(1.0 / 255.0)
+    tracks_f = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx)).astype(np.float32)
+    tracks_f *= np.float32(1.0 / 255.0)
+    tread_f = cv2.GaussianBlur(tread, (0, 0), 0.8).astype(np.float32)
+    tread_f *= np.float32(0.3 / 255.0)
+    del slits, tracks, tread
 
-    height = rel * (1.0 - 0.6 * tracks_f) - 1.2 * cracks - 0.6 * slits_f + 0.3 * tracks_f * tread
-    gx_ = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3)
-    gy_ = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3)
-    shade = 1.0 + 0.07 * (gx_ * np.float32(sun[0]) + gy_ * np.float32(sun[1]))
-    del gx_, gy_
-    albedo = (0.93 + 0.10 * clods * (1.0 - 0.6 * tracks_f) + 0.04 * rel - 0.45 * cracks
-              - 0.12 * tracks_f - 0.10 * slits_f + 0.04 * tracks_f * tread)
-    soil_b = np.clip(shade * albedo * _upsample(illum, (hh, ww)), 0.2, 1.9)
-    soil_b8 = cv2.convertScaleAbs(soil_b, alpha=128.0)
-    del soil_b, shade, albedo, height, rel, cracks, clods, clod_n
+    # height -> shading by the sun; albedo: clods lighter, cracks and tracks darker
+    smooth = np.float32(1.0) - np.float32(0.6) * tracks_f
+    height = rel * smooth
+    height -= np.float32(1.2) * cracks
+    height -= np.float32(0.6) * slits_f
+    height += tread_f
+    shade = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3, scale=0.035 * sun[0])
+    shade += cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3, scale=0.035 * sun[1])
+    shade += np.float32(1.0)
+    del height
+    albedo = clods
+    albedo *= smooth
+    albedo *= np.float32(0.16)
+    albedo += np.float32(0.05) * rel
+    albedo += np.float32(0.05) * broad
+    albedo -= np.float32(0.55) * cracks
+    albedo -= np.float32(0.12) * tracks_f
+    albedo -= np.float32(0.10) * slits_f
+    albedo += np.float32(0.12) * tread_f
+    albedo += np.float32(0.93)
+    del rel, cracks, smooth, slits_f, tracks_f, tread_f, broad
+    shade *= albedo
+    shade *= _upsample(illum, (hh, ww))
+    soil_b8 = cv2.convertScaleAbs(shade, alpha=128.0)  # saturates at 255 = 2.0
+    del shade, albedo
 
     # full resolution: brightness with per-pixel grain
     soil_full = _upsample(soil_b8, (h, w))
     grain = np.empty((h, w), np.uint8)
     cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randn(grain, 128, 22)
+    cv2.randu(grain, 90, 167)  # uniform, std ~22 levels
     grain = cv2.GaussianBlur(grain, (5, 5), 0.9)  # ~1-2 px crumbs, std ~8 levels
+    # unsharp mask: the relief was built at ~1 cm/px; crisp clod and crack edges at full res
+    soil_full = cv2.addWeighted(soil_full, 1.8, cv2.GaussianBlur(soil_full, (0, 0), 1.2), -0.8, 0.0)
     soil_full = cv2.addWeighted(soil_full, 1.0, grain, 1.5, -1.5 * 128)
     illum8 = cv2.convertScaleAbs(_upsample(illum, (h, w)), alpha=128.0)
-    veg_full = cv2.addWeighted(illum8, 1.0, grain, 0.8, -0.8 * 128)
+    veg_full = cv2.addWeighted(illum8, 1.0, grain, 1.4, -1.4 * 128)
 
     # soil colour: moist dark brown vs dry light grey-tan, at low resolution
     dry = np.array([150, 135, 106], np.float32)
@@ -372,10 +399,17 @@ def _soil_and_light(
     return colour, soil_full, veg_full
 
 
-def _coords(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
-    yy = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w))
-    xx = np.broadcast_to(np.arange(w, dtype=np.float32)[None, :], (h, w))
-    return yy, xx
+def _crack_lines(rng: np.random.Generator, shape: tuple[int, int], cell_px: float, width: float) -> np.ndarray:
+    """Ridged noise: exp(-(n / width)^2) of a smooth noise n, bright along its zero set.
+
+    The zero set of a smooth random field is a web of closed curves, like drying cracks.
+    """
+    n = _grid_noise(rng, shape, cell_px)
+    n += np.float32(0.3) * _grid_noise(rng, shape, cell_px / 3.5)
+    n *= np.float32(1.0 / width)
+    np.square(n, out=n)
+    n *= np.float32(-1.0)
+    return cv2.exp(n, n)
 
 
 def _draw_stones(rng: np.random.Generator, cfg: FieldConfig, paint: np.ndarray, gsd: float) -> None:
@@ -419,7 +453,7 @@ def _crop_plants(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int
     u = np.concatenate(us); v = np.concatenate(vs)
     n = len(u)
     vig = _sample(vigor_grid, np.clip(u, 0, w - 1), np.clip(v, 0, h - 1), (h, w))
-    size_frac = np.clip(0.6 + 0.13 * vig + 0.16 * rng.standard_normal(n), 0.03, 1.0)
+    size_frac = np.clip(0.62 + 0.13 * vig + 0.17 * rng.standard_normal(n), 0.03, 1.0)
     dmin, dmax = cfg.plant_diameter_m
     radius = 0.5 * (dmin + (dmax - dmin) * size_frac) / gsd
     n_leaves = np.clip(np.rint(4 + 9 * size_frac + rng.normal(0, 1.2, n)), 4, 14).astype(np.int64)
@@ -448,7 +482,7 @@ def _draw_crops(rng: np.random.Generator, plants: dict[str, np.ndarray], paint: 
         width = blade * rng.uniform(0.50, 0.72, m)
         widest = rng.uniform(0.45, 0.62, m)
         cu, cv = plants["u"][idx], plants["v"][idx]
-        full, half = _leaf_polygons(cu, cv, ang, petiole, blade, width, widest)
+        full, half = _leaf_polygons(cu, cv, ang, petiole, blade, width, widest, rng=rng)
         base = plants["shade"][idx] + 0.16 * frac + rng.normal(0, 0.06, m)  # young leaves lighter
         # which half faces the sun: the left half's outward normal is (-sin, cos)
         facing = -np.sin(ang) * sun[0] + np.cos(ang) * sun[1]
@@ -528,7 +562,7 @@ def _weeds(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, density: np.
     dmin, dmax_m = cfg.weed_diameter_m
     lo = np.array([0.015, 0.025, dmin, 0.015])[kind_c]
     hi = np.array([dmax_m, dmax_m, 0.025, 0.06])[kind_c]
-    diameter = (lo + (hi - lo) * rng.beta(1.6, 2.4, n)) / gsd
+    diameter = (lo + (hi - lo) * rng.beta(1.8, 2.2, n)) / gsd
     return {
         "u": u, "v": v, "kind": kind_c, "diameter": diameter,
         "shade": np.clip(0.5 + 0.13 * rng.standard_normal(n), 0.1, 0.9),
@@ -560,7 +594,7 @@ def _draw_weeds(rng: np.random.Generator, weeds: dict[str, np.ndarray], sel: np.
         blade = np.maximum(length - start, 0.8)
         ratio = np.where(seed_l, rng.uniform(0.45, 0.6, m), np.where(kk == WEED_BROADLEAF, rng.uniform(0.6, 0.9, m), rng.uniform(0.3, 0.45, m)))
         widest = np.where(kk == WEED_BROADLEAF, rng.uniform(0.35, 0.5, m), rng.uniform(0.5, 0.65, m))
-        full, half = _leaf_polygons(u[idx], v[idx], ang, start, blade, blade * ratio, widest, n_side=5)
+        full, half = _leaf_polygons(u[idx], v[idx], ang, start, blade, blade * ratio, widest, n_side=5, rng=rng)
         base = shade[idx] + 0.12 * frac + rng.normal(0, 0.05, m)
         facing = -np.sin(ang) * sun[0] + np.cos(ang) * sun[1]
         lit = np.clip(base + 0.12 * np.abs(facing), 0, 1)
