@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pybullet as p
@@ -139,6 +140,9 @@ class FlightSim:
         # Samples fall on physics steps: the recorded rate is 240 / round(240 / requested) Hz.
         self._telemetry_every = max(1, int(round(1.0 / (telemetry_rate_hz * self.dt_s))))
         self.telemetry = Telemetry(1.0 / (self._telemetry_every * self.dt_s))
+        # Optional observer called with (t, position, quaternion xyzw) at every telemetry sample
+        # (the mission video uses it); None costs nothing.
+        self.sample_hook: Callable[[float, tuple, tuple], None] | None = None
 
         self.physics_steps = 0
         self.flight_s = 0.0
@@ -250,6 +254,7 @@ class FlightSim:
         cmd = self._commands
         thrusts = self.vehicle.thrusts
         record = self.telemetry.record
+        hook = self.sample_hook
         every = self._telemetry_every
         cfg = self.config
         cos_tilt = math.cos(math.radians(cfg.max_tilt_deg))
@@ -337,6 +342,8 @@ class FlightSim:
             if k == next_sample:
                 record(k * dt, pos, quat, vel, rp, rv, thrusts, err,
                        phase if motors_on else PHASE_CODES["ground"], leg_index)
+                if hook is not None:
+                    hook(k * dt, pos, quat)
                 next_sample += every
             step_sim(physicsClientId=cid)
             k += 1

@@ -188,6 +188,18 @@ def test_benchmark_flight_reports_numbers():
     assert out["sim_s"] == pytest.approx(out["physics_steps"] / 240.0)
 
 
+def test_sample_hook_sees_every_telemetry_sample():
+    sim = FlightSim(telemetry_rate_hz=20.0)
+    seen = []
+    sim.sample_hook = lambda t, pos, quat: seen.append((t, pos[2], len(quat)))
+    sim.fly_to(Waypoint(0.0, 0.0, 2.0))
+    sim.hover(0.5, "planning")
+    assert len(seen) == len(sim.telemetry) > 10
+    np.testing.assert_allclose([s[0] for s in seen], sim.telemetry.arrays()["t"])
+    assert all(s[2] == 4 for s in seen)
+    sim.close()
+
+
 def test_telemetry_rate_falls_on_physics_steps_and_attitude_matches_pybullet():
     from sim.telemetry import Telemetry, euler_from_quaternion
 
