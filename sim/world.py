@@ -103,13 +103,22 @@ def synthetic_field(width_px: int = 6000, height_px: int = 4000, gsd_m: float = 
     labels = np.zeros((height_px, width_px), np.uint8)
     labels[crop] = 1
     labels[weed] = 2
+    del crop, weed
     palette = np.array([[110, 85, 60], [40, 150, 40], [170, 200, 30]], np.int16)
-    rgb = palette[labels] + rng.integers(-40, 41, (height_px, width_px, 1), dtype=np.int16)
-    return Field("synthetic", np.clip(rgb, 0, 255).astype(np.uint8), labels, gsd_m, source="sim.world.synthetic_field")
+    rgb = np.empty((height_px, width_px, 3), np.uint8)
+    for r0 in range(0, height_px, 512):  # in row chunks: no full-size int16 temporaries
+        sl = slice(r0, min(r0 + 512, height_px))
+        noise = rng.integers(-40, 41, (sl.stop - sl.start, width_px, 1), dtype=np.int16)
+        rgb[sl] = np.clip(palette[labels[sl]] + noise, 0, 255)
+    return Field("synthetic", rgb, labels, gsd_m, source="sim.world.synthetic_field")
 
 
-def _median_capture_ms(world: World, camera: CameraModel, gsd_m: float, repeats: int) -> float:
-    """Median ms of World.capture on a lawnmower of poses at one GSD (first pass warms the LOD)."""
+def _median_capture_ms(world: World, camera: CameraModel, gsd_m: float, repeats: int) -> tuple[float, float]:
+    """Median (wall, process CPU) ms of World.capture over a grid of poses at one GSD.
+
+    The first pass over the poses warms the LOD levels and is not timed.  CPU time is reported
+    because the wall time on a shared machine mostly measures the other processes.
+    """
     f = world.field
     z = camera.altitude_for_gsd(gsd_m)
     fw, fh = camera.footprint(z)
@@ -118,19 +127,21 @@ def _median_capture_ms(world: World, camera: CameraModel, gsd_m: float, repeats:
     poses = [CameraPose(float(x), float(y), z, yaw=0.1 * i) for i, (x, y) in enumerate((x, y) for y in ys for x in xs)]
     for pose in poses:  # warm-up: builds/loads the levels this GSD needs
         world.capture(camera, pose)
-    times = []
+    wall, cpu = [], []
     for i in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         world.capture(camera, poses[i % len(poses)])
-        times.append(1000.0 * (time.perf_counter() - t0))
-    return statistics.median(times)
+        wall.append(1000.0 * (time.perf_counter() - t0))
+        cpu.append(1000.0 * (time.process_time() - c0))
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def benchmark_render(field: Field | None = None, repeats: int = 30, cache_dir: Path | None = None) -> dict:
     """Median ms of a 480 x 360 capture (RGB + labels) at GSD 1 and 3 cm/px for each renderer.
 
-    Keys: render_ms_egl, render_ms_tiny (worst of the two GSDs; NaN where EGL cannot load),
-    render_ms_<renderer>_gsd1 / _gsd3, load_s_<renderer> (World construction incl. ground).
+    Keys: render_ms_egl, render_ms_tiny (wall, worst of the two GSDs; NaN where EGL cannot load),
+    render_ms_<renderer>_gsd1 / _gsd3 (wall), cpu_ms_<renderer>_gsd1 / _gsd3 (process CPU time,
+    all threads), load_s_<renderer> (World construction incl. ground).
     """
     field = field if field is not None else synthetic_field()
     camera = CameraModel()
@@ -147,8 +158,9 @@ def benchmark_render(field: Field | None = None, repeats: int = 30, cache_dir: P
             out[f"load_s_{renderer}"] = time.perf_counter() - t0
             per_gsd = []
             for g in (1, 3):
-                ms = _median_capture_ms(world, camera, g / 100.0, repeats)
+                ms, cpu_ms = _median_capture_ms(world, camera, g / 100.0, repeats)
                 out[f"render_ms_{renderer}_gsd{g}"] = ms
+                out[f"cpu_ms_{renderer}_gsd{g}"] = cpu_ms
                 per_gsd.append(ms)
             out[f"render_ms_{renderer}"] = max(per_gsd)
     return out
