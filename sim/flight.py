@@ -3,8 +3,9 @@
 The mission conductor calls fly_to(waypoint) for each waypoint (the first call flies the
 take-off from the ground at `home`) and hover(seconds, phase) while an image is segmented or
 the next plan is made.  Mission time is the simulation clock: physics_steps / 240 Hz, split
-into flight_s and hover_s["segmentation"], hover_s["planning"] (plus ground_s for waiting
-before take-off).
+into flight_s and hover_s["segmentation"], hover_s["planning"] (waiting on the ground before
+take-off is charged to the hover phase asked for); time_s == flight_s + sum(hover_s) always,
+also after a FlightDiverged.
 
 A waypoint is reached when, after its reference has ended, the vehicle is within
 position_tolerance_m of it and slower than speed_tolerance_mps; that instant is the capture.
@@ -28,6 +29,7 @@ a long wait on the ground cannot freeze it.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -60,7 +62,7 @@ class Waypoint:
     def __post_init__(self) -> None:
         for name in ("x", "y", "z", "yaw"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            if not (isinstance(v, numbers.Real) and math.isfinite(v)):
                 raise ValueError(f"Waypoint.{name} must be a finite number, got {v!r}")
 
     @property
@@ -147,7 +149,6 @@ class FlightSim:
         self.physics_steps = 0
         self.flight_s = 0.0
         self.hover_s: dict[str, float] = {name: 0.0 for name in HOVER_PHASES}
-        self.ground_s = 0.0
         self.legs: list[LegResult] = []
         self.max_tracking_error_m = 0.0
         self.airborne = False
@@ -187,13 +188,15 @@ class FlightSim:
             legs.append(Leg(start.position, wp.position, start.yaw, wp.yaw, self.limits))
         max_err = 0.0
         speed = err = 0.0
-        for leg in legs:
-            speed, err, leg_max = self._run(leg, len(self.legs), PHASE_CODES["flight"], settle=True, steps=0)
-            self._hold = Waypoint(*leg.target, leg.yaw_target)
-            max_err = max(max_err, leg_max)
+        try:
+            for leg in legs:
+                speed, err, leg_max = self._run(leg, len(self.legs), PHASE_CODES["flight"], settle=True, steps=0)
+                self._hold = Waypoint(*leg.target, leg.yaw_target)
+                max_err = max(max_err, leg_max)
+        finally:
+            self.flight_s += self.time_s - t0  # the clock ran, whatever happened
         self._hold = wp if abs(wp.yaw - self._hold.yaw) < 1e-9 else Waypoint(wp.x, wp.y, wp.z, self._hold.yaw)
         flown = self.time_s - t0
-        self.flight_s += flown
         result = LegResult(start=start, target=wp, ruckig_duration_s=sum(leg.duration_s for leg in legs),
                            flown_s=flown, distance_m=sum(leg.distance_m for leg in legs),
                            analytic_s=sum(trapezoid_time(leg.distance_m) for leg in legs),
@@ -219,8 +222,10 @@ class FlightSim:
         t0 = self.time_s
         hold = self._hold
         leg = Leg(hold.position, hold.position, hold.yaw, hold.yaw, self.limits)
-        self._run(leg, len(self.legs) - 1, PHASE_CODES[phase], settle=False, steps=steps)
-        self.hover_s[phase] += self.time_s - t0
+        try:
+            self._run(leg, len(self.legs) - 1, PHASE_CODES[phase], settle=False, steps=steps)
+        finally:
+            self.hover_s[phase] += self.time_s - t0
 
     def close(self) -> None:
         """Disconnect the client if this simulator created it."""

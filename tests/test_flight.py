@@ -63,7 +63,7 @@ def test_mission_clock_is_split_into_flight_and_hovers(mission):
     assert sim.hover_s["segmentation"] == pytest.approx(0.5 * n, abs=1e-9)
     assert sim.hover_s["planning"] == pytest.approx(0.25 * n, abs=1e-9)
     assert sim.flight_s == pytest.approx(sum(r.flown_s for r in results))
-    assert sim.time_s == pytest.approx(sim.flight_s + sum(sim.hover_s.values()) + sim.ground_s)
+    assert sim.time_s == pytest.approx(sim.flight_s + sum(sim.hover_s.values()))
     assert sim.physics_steps == round(sim.time_s * 240)
 
 
@@ -106,6 +106,7 @@ def test_guard_trips_on_wrong_sign_gains():
         sim.fly_to(Waypoint(0.0, 0.0, 5.0))
     assert "60.0 deg" in info.value.reason
     assert len(sim.telemetry) > 0  # what was flown stays available
+    assert sim.flight_s == pytest.approx(sim.time_s) and sim.time_s > 0  # and its time is accounted
     with pytest.raises(FlightDiverged, match="already diverged"):
         sim.fly_to(Waypoint(0.0, 0.0, 5.0))
     sim.close()
