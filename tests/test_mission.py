@@ -1,0 +1,158 @@
+"""The conductor's pure parts, the command line, and tiny end-to-end missions per strategy."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from planner.coverage import Rect
+from sim.camera import CameraModel, CameraPose
+from sim.capture import Capture
+from sim.field import Field
+from sim.mission import MissionConfig, descent_time_s
+from sim.region import observe_region, pixels_inside
+from sim.render import image_to_field_matrix
+from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
+from sim.trajectory import TrajectoryLimits
+
+
+def _flat_field(width_px=400, height_px=300, gsd=0.01) -> Field:
+    rgb = np.zeros((height_px, width_px, 3), np.uint8)
+    labels = np.zeros((height_px, width_px), np.uint8)
+    labels[:, width_px // 2:] = 1  # east half crop
+    return Field("flat", rgb, labels, gsd)
+
+
+def _capture(field: Field, camera: CameraModel, pose: CameraPose) -> Capture:
+    h2f = image_to_field_matrix(field, camera, pose)
+    labels = np.zeros((camera.image_height_px, camera.image_width_px), np.uint8)
+    return Capture(np.zeros(labels.shape + (3,), np.uint8), labels, pose, camera.gsd(pose.z), h2f)
+
+
+def test_pixels_inside_selects_the_rectangle():
+    field = _flat_field()
+    camera = CameraModel(image_width_px=48, image_height_px=36)
+    pose = CameraPose(2.0, 1.5, camera.altitude_for_gsd(0.05))  # footprint 2.4 x 1.8 m around (2, 1.5)
+    mask = pixels_inside(_capture(field, camera, pose), field, Rect(2.0, 0.0, 4.0, 3.0))
+    assert mask.shape == (36, 48)
+    assert mask[:, 24:].all() and not mask[:, :24].any()  # east half of the image only
+
+
+def test_observe_region_pools_only_pixels_in_the_region_and_field():
+    field = _flat_field()
+    camera = CameraModel(image_width_px=48, image_height_px=36)
+    pose = CameraPose(3.9, 1.5, camera.altitude_for_gsd(0.05))  # half the footprint past the east edge (x = 4 m)
+    cap = _capture(field, camera, pose)
+    truth = np.where(np.arange(48)[None, :] < 24, 1, 255).astype(np.uint8).repeat(36, 0)
+    cap = Capture(cap.rgb, truth, cap.pose, cap.gsd_m, cap.image_to_field)
+    pred = np.ones((36, 48), np.uint8)  # everything predicted crop, also beyond the field
+    obs = observe_region([cap], [pred], field, Rect(0.0, 0.0, 10.0, 3.0))
+    assert obs.pixels == 36 * 26  # image spans x 2.7..5.1 m at 5 cm/px: 26 columns inside x < 4 m
+    assert obs.sigma == pytest.approx(1.0)
+    assert obs.confusion[1, 1] == 36 * 24  # truth 255 (ignore) on the other two columns
+    pred0 = np.zeros((36, 48), np.uint8)
+    assert observe_region([cap], [pred0], field, Rect(0.0, 0.0, 10.0, 3.0)).sigma == 0.0
+
+
+def test_descent_time_is_positive_and_largest_for_the_finest_level():
+    # not monotone in between: 2.5 and 2.0 cm/px both take 2 x 2 images, and the 2.0 grid is tighter
+    camera, limits = CameraModel(), TrajectoryLimits()
+    h_max = camera.altitude_for_gsd(0.03)
+    times = [descent_time_s(camera, limits, h_max, camera.altitude_for_gsd(g), 0.1) for g in (0.025, 0.02, 0.015, 0.01)]
+    assert all(t > 0 for t in times)
+    assert times[-1] == max(times)  # 1.0 cm/px: 3 x 3 images
+    assert times[-1] > 1.5 * min(times)
+
+
+def test_compute_time_parsing():
+    assert parse_compute_time("measured") is None
+    assert parse_compute_time("0.25") == 0.25
+    for bad in ("-1", "nan", "soon"):
+        with pytest.raises(Exception):
+            parse_compute_time(bad)
+
+
+def test_config_rejects_unknown_strategy_and_misplaced_gsd():
+    with pytest.raises(ValueError, match="unknown strategy"):
+        MissionConfig(strategy="spiral")
+    with pytest.raises(ValueError, match="--gsd applies to --strategy lawnmower"):
+        MissionConfig(strategy="adaptive", lawnmower_gsd_cm=1.0)
+    assert MissionConfig(seed=5).field_spec == "synthetic:5"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--strategy", "adaptive", "--gsd-levels", "0.1,3.0"], "safety floor"),
+        (["--strategy", "adaptive", "--gsd-levels", "3.0"], "at least two levels"),
+        (["--strategy", "lawnmower", "--gsd", "500"], "ceiling"),
+        (["--strategy", "adaptive", "--video", "out.avi"], "--video"),
+    ],
+)
+def test_bad_input_exits_non_zero_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    rc = main(argv + ["--out", str(out), "--no-progress"])
+    assert rc == EXIT_BAD_INPUT
+    assert message in capsys.readouterr().err
+    assert not (out / "results.json").exists()
+
+
+def test_unknown_strategy_is_an_argparse_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--strategy", "spiral"])
+    assert exc.value.code == 2
+
+
+def test_unreadable_weights_and_missing_field_exit_non_zero(tmp_path, capsys):
+    bad = tmp_path / "broken.pt"
+    bad.write_bytes(b"not a checkpoint")
+    out = tmp_path / "out"
+    rc = main(["--strategy", "lawnmower", "--field", "synthetic:3:6x4", "--weights", str(bad),
+               "--out", str(out), "--no-progress"])
+    assert rc == EXIT_BAD_INPUT and "broken.pt" in capsys.readouterr().err
+    rc = main(["--strategy", "lawnmower", "--field", str(tmp_path / "nowhere"), "--out", str(out), "--no-progress"])
+    assert rc == EXIT_BAD_INPUT and "nowhere" in capsys.readouterr().err
+    assert not (out / "results.json").exists()
+
+
+def test_init_field_without_labels_is_refused(tmp_path, capsys):
+    from sim.field_io import save_field_folder
+
+    rgb = np.full((200, 300, 3), 90, np.uint8)
+    folder = save_field_folder(Field("unlabelled", rgb, np.full((200, 300), 255, np.uint8), 0.01), tmp_path / "unl")
+    out = tmp_path / "out"
+    rc = main(["--strategy", "adaptive", "--init-field", str(folder), "--field", "synthetic:3:6x4",
+               "--gsd-levels", "1.0,2.0", "--out", str(out), "--no-progress"])
+    assert rc == EXIT_BAD_INPUT
+    assert "no ground-truth labels" in capsys.readouterr().err
+    assert not (out / "results.json").exists()
+
+
+TINY = ["--field", "synthetic:3:16x10", "--init-field", "synthetic:4:16x10", "--gsd-levels", "1.0,2.0,3.0",
+        "--compute-time", "0.05", "--no-progress"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["lawnmower", "adaptive", "non-adaptive", "linear"])
+def test_tiny_mission_end_to_end(tmp_path, strategy):
+    out = tmp_path / strategy
+    rc = main(["--strategy", strategy, *TINY, "--out", str(out)])
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["status"] == "completed" and res["strategy"] == strategy
+    for key in ("miou", "miou_interest", "iou", "time_s", "analytic_flight_time_s", "waypoints", "images",
+                "images_per_gsd", "distance_m", "physics_steps", "wall_s", "per_image", "field", "seed"):
+        assert key in res, key
+    t = res["time_s"]
+    assert t["total"] == pytest.approx(t["flight"] + t["segmentation"] + t["planning"], abs=0.05)
+    assert t["segmentation"] == pytest.approx(0.05 * res["images"], abs=0.01 * res["images"] + 0.01)
+    assert 0.0 <= res["miou"] <= 1.0 and math.isfinite(res["miou"])
+    assert res["images"] == len(res["per_image"]) >= 2
+    assert res["max_capture_speed_mps"] < 0.1
+    assert res["physics_steps"] * (1 / 240) == pytest.approx(t["total"], abs=0.01)
+    if strategy == "lawnmower":
+        assert list(res["images_per_gsd"]) == ["3.00"]
+    for name in ("trajectory.png", "map.png", "telemetry.npz", "telemetry.csv"):
+        assert (out / name).stat().st_size > 0
