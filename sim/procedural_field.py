@@ -67,8 +67,8 @@ class FieldConfig:
     track_width_m: float = 0.38
     track_gauge_m: float = 1.5
     weed_patch_fraction: float = 0.28  # share of the area inside dense weed patches
-    weed_patch_density_m2: float = 60.0  # weeds per m^2 at the core of a patch
-    weed_sparse_density_m2: float = 3.0  # weeds per m^2 in the sparse (not weed-free) areas
+    weed_patch_density_m2: float = 180.0  # weeds per m^2 at the core of a patch
+    weed_sparse_density_m2: float = 4.0  # weeds per m^2 in the sparse (not weed-free) areas
     weed_sparse_fraction: float = 0.55  # share of the area with sparse weeds; the rest is weed-free
     weed_in_row_fraction: float = 0.3  # weeds snapped into a crop row
     weed_diameter_m: tuple[float, float] = (0.01, 0.08)
@@ -88,21 +88,25 @@ def _grid_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float
         return out
     gh, gw = int(math.ceil(h / cell_px)) + 3, int(math.ceil(w / cell_px)) + 3
     grid = rng.standard_normal((gh, gw), dtype=np.float32)
+    grid *= np.float32(1.0 / 0.86)  # bicubic interpolation of unit-variance cells has std ~0.86
     big_w, big_h = int(round(gw * cell_px)), int(round(gh * cell_px))
     big = cv2.resize(grid, (big_w, big_h), interpolation=cv2.INTER_CUBIC)
     oy = int(rng.integers(0, max(1, big_h - h)))
     ox = int(rng.integers(0, max(1, big_w - w)))
-    out = np.ascontiguousarray(big[oy : oy + h, ox : ox + w])
-    out *= np.float32(1.0 / 0.86)  # bicubic interpolation of unit-variance cells has std ~0.86
-    return out
+    return big[oy : oy + h, ox : ox + w]  # a view: rows stay contiguous, no copy
 
 
 def _fbm(rng: np.random.Generator, shape: tuple[int, int], cells_px: list[float], weights: list[float]) -> np.ndarray:
     """Sum of grid noises (fractal noise), normalised to unit std."""
-    total = np.zeros(shape, np.float32)
+    norm = 1.0 / math.sqrt(sum(w * w for w in weights))
+    total = None
     for cell, weight in zip(cells_px, weights):
-        total += np.float32(weight) * _grid_noise(rng, shape, cell)
-    total *= 1.0 / math.sqrt(sum(w * w for w in weights))
+        g = _grid_noise(rng, shape, cell)
+        g *= np.float32(weight * norm)  # g is a fresh array (or a view of one): scale in place
+        if total is None:
+            total = np.array(g, dtype=np.float32, copy=True)
+        else:
+            total += g
     return total
 
 
@@ -406,10 +410,11 @@ def _crack_lines(rng: np.random.Generator, shape: tuple[int, int], cell_px: floa
     """
     n = _grid_noise(rng, shape, cell_px)
     n += np.float32(0.3) * _grid_noise(rng, shape, cell_px / 3.5)
-    n *= np.float32(1.0 / width)
-    np.square(n, out=n)
-    n *= np.float32(-1.0)
-    return cv2.exp(n, n)
+    # |n| quantised to uint8 over [0, 3 width], then a lookup table: much cheaper than exp()
+    q = cv2.convertScaleAbs(n, alpha=255.0 / (3.0 * width))
+    lut = np.exp(-np.square(np.arange(256) * (3.0 / 255.0))).astype(np.float32)
+    lut[-1] = 0.0
+    return cv2.LUT(q, lut.reshape(1, 256))
 
 
 def _draw_stones(rng: np.random.Generator, cfg: FieldConfig, paint: np.ndarray, gsd: float) -> None:
