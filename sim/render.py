@@ -81,12 +81,19 @@ def view_matrix(pose: CameraPose) -> list[float]:
     )
 
 
+NEAR_PLANE_M = 0.25  # the camera sits at the vehicle's body origin: clip the vehicle's own visuals
+
+
 def clip_planes(pose: CameraPose, ground_z: float = 0.0) -> tuple[float, float]:
-    """(near, far) that keep the ground well inside the depth range at any altitude."""
+    """(near, far) with the ground well inside the depth range at any altitude.
+
+    near is 0.25 m (less only when the camera is lower than 0.5 m) so that the vehicle the camera
+    is mounted on (body, gimbal box 5-9 cm below the body origin, landing gear) is never drawn.
+    """
     h = pose.z - ground_z
     if h <= 0:
         raise ValueError(f"camera must be above the ground (height {h:.3f} m)")
-    return min(0.05, 0.5 * h), 2.0 * h + 1.0
+    return min(NEAR_PLANE_M, 0.5 * h), 2.0 * h + 1.0
 
 
 def projection_matrix(

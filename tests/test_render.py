@@ -234,6 +234,26 @@ def test_rgb_and_labels_line_up(renderer, cache):
             assert agree > 0.995, (gsd, yaw, agree)
 
 
+def test_own_vehicle_is_not_in_the_image(cache):
+    """The camera sits at the body origin of the flight stage's quadrotor: its visuals must not show."""
+    urdf = Path(__file__).resolve().parents[1] / "assets/quadrotor.urdf"
+    if not urdf.exists():
+        pytest.skip(f"no vehicle model at {urdf}")
+    field = coded_field(200, 300)
+    with World(field, "tiny", cache) as w:
+        pose = CameraPose(1.5, 1.0, 1.2, 0.3)
+        bare = w.capture(SMALL_CAM, pose).rgb
+        body = p.loadURDF(str(urdf), [pose.x, pose.y, pose.z], p.getQuaternionFromEuler([0, 0, pose.yaw]),
+                          physicsClientId=w.client)
+        assert body >= 0
+        assert (w.capture(SMALL_CAM, pose).rgb == bare).all()
+        # and the vehicle is visible to a camera farther away (so the check above could fail)
+        seen = w.capture(SMALL_CAM, CameraPose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb
+        assert (seen != w.capture(SMALL_CAM, CameraPose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb).sum() == 0
+        p.removeBody(body, physicsClientId=w.client)
+        assert (seen != w.capture(SMALL_CAM, CameraPose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb).any()
+
+
 def test_capture_fields(cache):
     field = coded_field(60, 80)
     with World(field, "tiny", cache) as w:
