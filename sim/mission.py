@@ -185,12 +185,18 @@ class Mission:
             self.plan_altitude = self.levels.h_max
 
     # ------------------------------------------------------------------ set-up
-    def _strategy(self, segmenter: Segmenter) -> tuple[Strategy, dict]:
+    def _init_field(self) -> Field | None:
+        """The labelled init field (checked before anything expensive is loaded); None for lawnmower."""
+        if self.config.strategy == "lawnmower":
+            return None
+        init_field = resolve_field(self.config.init_field, cache_dir=self.config.cache_dir)
+        check_has_ground_truth(init_field, f"--init-field {self.config.init_field}")
+        return init_field
+
+    def _strategy(self, init_field: Field | None, segmenter: Segmenter) -> tuple[Strategy, dict]:
         cfg = self.config
-        if cfg.strategy == "lawnmower":
+        if init_field is None:
             return make_strategy("lawnmower"), {}
-        init_field = resolve_field(cfg.init_field, cache_dir=cfg.cache_dir)
-        check_has_ground_truth(init_field, f"--init-field {cfg.init_field}")
         self.log(f"initialising the decision function on {init_field.name}")
         t0 = time.perf_counter()
         data, cached = initialisation_data(init_field, self.levels, segmenter, cfg.renderer, cfg.cache_dir)
@@ -210,8 +216,9 @@ class Mission:
     def run(self, observer: MissionObserver | None = None) -> MissionResult:
         cfg = self.config
         wall0 = time.perf_counter()
+        init_field = self._init_field()
         segmenter = Segmenter(cfg.weights)
-        strategy, init_info = self._strategy(segmenter)
+        strategy, init_info = self._strategy(init_field, segmenter)
         field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
         camera, h_max = cfg.camera, self.plan_altitude
         coverage = field_lawnmower(camera, field.width_m, field.height_m, h_max)
