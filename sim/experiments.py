@@ -1,0 +1,76 @@
+"""`python -m sim.experiments`: the paper's comparison on one field, every strategy flown.
+
+Runs the lawnmower at every GSD level, then non-adaptive, linear and adaptive (all starting at
+the highest level), each a full `python -m sim.run` mission in this process, and prints a
+Markdown table (mIoU, crop/weed mIoU, mission time and its split, images) with, as last line,
+one JSON object.  Each mission's outputs go to OUT/<strategy>[-gsd]/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
+from sim.mission import DEFAULT_INIT_FIELD_SPEC
+
+
+def _runs(levels: tuple[float, ...]) -> list[tuple[str, list[str]]]:
+    runs = [(f"lawnmower-{g:g}", ["--strategy", "lawnmower", "--gsd", f"{g:g}"]) for g in sorted(levels)]
+    runs += [(s, ["--strategy", s]) for s in ("non-adaptive", "linear", "adaptive")]
+    return runs
+
+
+def markdown_table(rows: list[dict]) -> str:
+    lines = ["| strategy | field mIoU | crop/weed mIoU | mission time (s) | flight / segm. / planning (s) | images | descents |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        t = r["time_s"]
+        lines.append(f"| {r['name']} | {r['miou']:.3f} | {r['miou_interest']:.3f} | {t['total']:.0f} | "
+                     f"{t['flight']:.0f} / {t['segmentation']:.1f} / {t['planning']:.1f} | {r['images']} | {r['descents']} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim.experiments", description=__doc__.splitlines()[0])
+    ap.add_argument("--field", default=None, help="mission field (default: the embedded default)")
+    ap.add_argument("--init-field", default=DEFAULT_INIT_FIELD_SPEC)
+    ap.add_argument("--gsd-levels", default=",".join(f"{g:g}" for g in DEFAULT_GSD_LEVELS_CM))
+    ap.add_argument("--compute-time", default="measured")
+    ap.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
+    ap.add_argument("--only", default="", help="comma-separated run names to fly (default: all)")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    try:
+        levels = parse_gsd_levels(args.gsd_levels)
+    except ValueError as exc:
+        ap.error(f"--gsd-levels: {exc}")
+    from sim.run import main as run_main
+
+    common = ["--init-field", args.init_field, "--gsd-levels", args.gsd_levels, "--compute-time", args.compute_time,
+              "--renderer", args.renderer, "--no-progress"]
+    if args.field:
+        common += ["--field", args.field]
+    only = {s.strip() for s in args.only.split(",") if s.strip()}
+    rows = []
+    for name, extra in _runs(levels):
+        if only and name not in only:
+            continue
+        out = args.out / name
+        print(f"== {name}", file=sys.stderr)
+        rc = run_main(extra + common + ["--out", str(out)])
+        if rc != 0:
+            print(f"error: run {name} failed with exit code {rc}", file=sys.stderr)
+            return rc
+        res = json.loads((out / "results.json").read_text())
+        rows.append({"name": name, "miou": res["miou"], "miou_interest": res["miou_interest"], "time_s": res["time_s"],
+                     "images": res["images"], "descents": len(res["descents"]), "field": res["field"],
+                     "analytic_flight_time_s": res["analytic_flight_time_s"], "wall_s": res["wall_s"]})
+    print(markdown_table(rows))
+    print(json.dumps({"field": rows[0]["field"] if rows else None, "runs": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
