@@ -1,0 +1,379 @@
+"""Training / validation data for ERFNet: simulator renders with pixel-exact ground truth.
+
+Nothing is flown.  For each field the camera is placed at random positions and yaws at
+altitudes covering a GSD range (default 0.8-3.5 cm/px) and `sim.world.World.capture` renders
+the RGB image and its labels.  Pairs are written as PNG (rgb/NNNNNN.png, labels/NNNNNN.png)
+with a manifest of JSON lines (field, pose, GSD, files) and a summary dataset.json.
+
+Regions: a source may restrict the camera to a world rectangle (e.g. the western 75 % of a
+real field, holding its eastern 25 % out for evaluation).  The footprint is placed inside the
+region whenever it fits; any label pixel whose ground point lies outside the region (or outside
+the field) is set to IGNORE, so a held-out region is never scored in training and only the
+held-out region is scored in validation.
+
+Default sources: procedural fields with seeds 101, 102, 103 (30 x 20 m) for training, seed 201
+for validation (the default field is seed 0 and is never used), plus potato-north when present
+(training: western 75 %, validation: eastern 25 %).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import cv2
+import numpy as np
+
+from sim.camera import CameraModel, CameraPose
+from sim.field import IGNORE, Field
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+POTATO_NORTH = REPO_ROOT.parent / "shared" / "fields" / "potato-north"
+TRAIN_SEEDS = (101, 102, 103)
+VAL_SEEDS = (201,)
+PROCEDURAL_SIZE_M = (30.0, 20.0)
+GSD_RANGE_M = (0.008, 0.035)
+# Validation renders are taken exactly at these GSDs (m/px); bins are reported by their centre.
+VAL_GSDS_M = (0.010, 0.015, 0.020, 0.025, 0.030, 0.035)
+HOLDOUT_EAST_FRACTION = 0.25
+MANIFEST = "manifest.jsonl"
+SUMMARY = "dataset.json"
+
+
+@dataclass(frozen=True)
+class Region:
+    """World rectangle [x0, x1] x [y0, y1] in metres."""
+
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+
+    def __post_init__(self) -> None:
+        if not (self.x1 > self.x0 and self.y1 > self.y0):
+            raise ValueError(f"Region needs x1 > x0 and y1 > y0, got {self}")
+
+    @classmethod
+    def whole(cls, field: Field) -> "Region":
+        return cls(0.0, field.width_m, 0.0, field.height_m)
+
+    def as_dict(self) -> dict:
+        return {"x0": self.x0, "x1": self.x1, "y0": self.y0, "y1": self.y1}
+
+
+@dataclass(frozen=True)
+class Source:
+    """A field to render from, a name for the manifest and the region the camera may see."""
+
+    name: str
+    load: Callable[[], Field]
+    region: Callable[[Field], Region] | None = None
+
+
+def footprint_half_extents(camera: CameraModel, altitude_m: float, yaw: float) -> tuple[float, float]:
+    """Half widths in world x and y of the axis-aligned box around a yawed footprint."""
+    fw, fh = camera.footprint(altitude_m)
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    return 0.5 * (fw * c + fh * s), 0.5 * (fw * s + fh * c)
+
+
+def sample_pose(
+    rng: np.random.Generator, camera: CameraModel, region: Region, gsd_m: float, tries: int = 20
+) -> CameraPose:
+    """A random pose at GSD `gsd_m` whose footprint lies inside `region` when any yaw allows it.
+
+    Tries random yaws; if none fits, the footprint is centred on the region (its overhang is
+    masked to IGNORE later).
+    """
+    z = camera.altitude_for_gsd(gsd_m)
+    for _ in range(tries):
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        ex, ey = footprint_half_extents(camera, z, yaw)
+        if region.x1 - region.x0 >= 2 * ex and region.y1 - region.y0 >= 2 * ey:
+            x = float(rng.uniform(region.x0 + ex, region.x1 - ex))
+            y = float(rng.uniform(region.y0 + ey, region.y1 - ey))
+            return CameraPose(x, y, z, yaw)
+    # No yaw fits: take the axis-aligned yaw with the least overhang, centred where it overhangs.
+    best = None
+    for yaw in (0.0, math.pi / 2):
+        ex, ey = footprint_half_extents(camera, z, yaw)
+        over = max(0.0, 2 * ex - (region.x1 - region.x0)) * 2 * ey + max(0.0, 2 * ey - (region.y1 - region.y0)) * 2 * ex
+        if best is None or over < best[0]:
+            best = (over, yaw, ex, ey)
+    _, yaw, ex, ey = best
+    yaw += float(rng.choice([0.0, math.pi]))
+    cx, cy = 0.5 * (region.x0 + region.x1), 0.5 * (region.y0 + region.y1)
+    x = float(rng.uniform(region.x0 + ex, region.x1 - ex)) if region.x1 - region.x0 > 2 * ex else cx
+    y = float(rng.uniform(region.y0 + ey, region.y1 - ey)) if region.y1 - region.y0 > 2 * ey else cy
+    return CameraPose(x, y, z, yaw)
+
+
+def max_gsd_for_region(camera: CameraModel, region: Region, overhang: float = 1.25) -> float:
+    """Largest GSD whose footprint's short side is at most `overhang` x the region's short side.
+
+    Keeps renders of a narrow real field from being mostly off-field (IGNORE) pixels.
+    """
+    short_region = min(region.x1 - region.x0, region.y1 - region.y0)
+    short_px = min(camera.image_width_px, camera.image_height_px)
+    return overhang * short_region / short_px
+
+
+def region_mask(field: Field, image_to_field: np.ndarray, width: int, height: int, region: Region) -> np.ndarray:
+    """Boolean H x W: True where the image pixel centre's ground point lies inside `region`."""
+    to_world = field.pixel_to_world_matrix() @ np.asarray(image_to_field, dtype=np.float64)
+    u = np.arange(width, dtype=np.float64) + 0.5
+    v = np.arange(height, dtype=np.float64) + 0.5
+    x = to_world[0, 0] * u[None, :] + to_world[0, 1] * v[:, None] + to_world[0, 2]
+    y = to_world[1, 0] * u[None, :] + to_world[1, 1] * v[:, None] + to_world[1, 2]
+    return (x >= region.x0) & (x <= region.x1) & (y >= region.y0) & (y <= region.y1)
+
+
+def procedural_source(seed: int, size_m: tuple[float, float] = PROCEDURAL_SIZE_M, gsd_m: float = 0.005) -> Source:
+    def load() -> Field:
+        from sim.procedural_field import load_or_generate
+
+        return load_or_generate(seed, size_m[0], size_m[1], gsd_m=gsd_m)
+
+    return Source(f"synthetic:{seed}:{size_m[0]:g}x{size_m[1]:g}", load)
+
+
+def folder_source(path: Path, part: str) -> Source:
+    """A real field folder, its western part ('train') or eastern held-out part ('holdout')."""
+    if part not in ("train", "holdout", "whole"):
+        raise ValueError(f"part must be 'train', 'holdout' or 'whole', got {part!r}")
+
+    def load() -> Field:
+        try:
+            from sim.field_io import load_field_folder
+        except ImportError:  # sim.field_io is written in parallel; read the plain folder format
+            load_field_folder = _read_field_folder
+        return load_field_folder(path)
+
+    def region(field: Field) -> Region:
+        split = (1.0 - HOLDOUT_EAST_FRACTION) * field.width_m
+        if part == "train":
+            return Region(0.0, split, 0.0, field.height_m)
+        if part == "holdout":
+            return Region(split, field.width_m, 0.0, field.height_m)
+        return Region.whole(field)
+
+    suffix = {"train": "-west75", "holdout": "-east25", "whole": ""}[part]
+    return Source(f"{Path(path).name}{suffix}", load, region)
+
+
+def _read_field_folder(path: Path) -> Field:
+    """Minimal reader of the project's field folder format (field.json, rgb.*, labels.png)."""
+    path = Path(path)
+    meta_path = path / "field.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"field folder {path}: {meta_path.name} not found")
+    meta = json.loads(meta_path.read_text())
+    rgb_files = sorted(path.glob("rgb.*"))
+    if not rgb_files:
+        raise FileNotFoundError(f"field folder {path}: no rgb.* image")
+    bgr = cv2.imread(str(rgb_files[0]), cv2.IMREAD_COLOR)
+    labels = cv2.imread(str(path / "labels.png"), cv2.IMREAD_UNCHANGED)
+    if bgr is None or labels is None:
+        raise FileNotFoundError(f"field folder {path}: could not read {rgb_files[0].name} / labels.png")
+    return Field(str(meta.get("name", path.name)), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), labels, float(meta["gsd_m"]),
+                 source=str(meta.get("source", "")), license=str(meta.get("license", "")))
+
+
+def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> list[Source]:
+    """Training ('train') or validation ('val') sources; real fields default to potato-north when present."""
+    if split not in ("train", "val"):
+        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
+    seeds = TRAIN_SEEDS if split == "train" else VAL_SEEDS
+    sources = [procedural_source(s) for s in seeds]
+    reals = list(real_fields) if real_fields is not None else ([POTATO_NORTH] if POTATO_NORTH.is_dir() else [])
+    for path in reals:
+        sources.append(folder_source(Path(path), "train" if split == "train" else "holdout"))
+    return sources
+
+
+def render_samples(
+    world, field: Field, region: Region, camera: CameraModel, gsds: Sequence[float], rng: np.random.Generator
+) -> Iterator[tuple[CameraPose, float, np.ndarray, np.ndarray]]:
+    """Yield (pose, gsd, rgb, labels) per requested GSD, labels outside `region` set to IGNORE."""
+    for gsd in gsds:
+        pose = sample_pose(rng, camera, region, float(gsd))
+        cap = world.capture(camera, pose)
+        labels = cap.labels.copy()
+        inside = region_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0], region)
+        labels[~inside] = IGNORE
+        yield pose, float(cap.gsd_m), cap.rgb, labels
+
+
+def generate_dataset(
+    out_dir: str | Path,
+    sources: Sequence[Source],
+    per_source: int,
+    *,
+    gsds: Sequence[float] | None = None,
+    gsd_range: tuple[float, float] = GSD_RANGE_M,
+    camera: CameraModel | None = None,
+    seed: int = 0,
+    renderer: str = "auto",
+    time_budget_s: float | None = None,
+    progress: bool = True,
+) -> Path:
+    """Render `per_source` pairs per source into out_dir; returns the manifest path.
+
+    gsds: explicit GSDs (m/px) cycled through (validation), else uniform in gsd_range.
+    time_budget_s: stop cleanly (a complete, consistent manifest) once exceeded, sharing the
+    budget equally between the sources.
+    """
+    from sim.world import World
+
+    if per_source < 1:
+        raise ValueError(f"per_source must be >= 1, got {per_source}")
+    if not sources:
+        raise ValueError("generate_dataset: no sources given")
+    lo, hi = gsd_range
+    if not (0 < lo <= hi):
+        raise ValueError(f"gsd_range must satisfy 0 < lo <= hi, got {gsd_range}")
+    camera = camera or CameraModel()
+    out = Path(out_dir)
+    (out / "rgb").mkdir(parents=True, exist_ok=True)
+    (out / "labels").mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    started = time.perf_counter()
+    index = 0
+    counts = np.zeros(256, dtype=np.int64)
+    per_field: dict[str, int] = {}
+    used_renderer = None
+    tmp_manifest = out / (MANIFEST + ".tmp")
+    with open(tmp_manifest, "w") as manifest:
+        for si, source in enumerate(sources):
+            field = source.load()
+            region = source.region(field) if source.region else Region.whole(field)
+            if gsds is not None:
+                wanted = [float(gsds[i % len(gsds)]) for i in range(per_source)]
+            else:
+                cap = max(lo, min(hi, max_gsd_for_region(camera, region)))
+                wanted = [float(g) for g in rng.uniform(lo, cap, size=per_source)]
+            deadline = None if time_budget_s is None else started + time_budget_s * (si + 1) / len(sources)
+            bar = None
+            if progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=per_source, desc=source.name, file=sys.stderr, leave=False)
+            with World(field, renderer=renderer) as world:
+                used_renderer = world.renderer
+                done = 0
+                for pose, gsd, rgb, labels in render_samples(world, field, region, camera, wanted, rng):
+                    name = f"{index:06d}.png"
+                    cv2.imwrite(str(out / "rgb" / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    cv2.imwrite(str(out / "labels" / name), labels, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    counts += np.bincount(labels.ravel(), minlength=256)
+                    record = {
+                        "index": index,
+                        "field": source.name,
+                        "pose": {"x": pose.x, "y": pose.y, "z": pose.z, "yaw": pose.yaw},
+                        "gsd_m": gsd,
+                        "rgb": f"rgb/{name}",
+                        "labels": f"labels/{name}",
+                        "region": region.as_dict(),
+                    }
+                    manifest.write(json.dumps(record) + "\n")
+                    index += 1
+                    done += 1
+                    if bar is not None:
+                        bar.update(1)
+                    if deadline is not None and time.perf_counter() > deadline:
+                        break
+            per_field[source.name] = done
+            if bar is not None:
+                bar.close()
+            del field
+    tmp_manifest.replace(out / MANIFEST)
+    summary = {
+        "samples": index,
+        "per_field": per_field,
+        "camera": {
+            "sensor_width_mm": camera.sensor_width_mm,
+            "focal_length_mm": camera.focal_length_mm,
+            "image_width_px": camera.image_width_px,
+            "image_height_px": camera.image_height_px,
+        },
+        "gsd_range_m": list(gsd_range) if gsds is None else None,
+        "gsds_m": list(gsds) if gsds is not None else None,
+        "label_counts": {"soil": int(counts[0]), "crop": int(counts[1]), "weed": int(counts[2]), "ignore": int(counts[255])},
+        "renderer": used_renderer,
+        "seed": seed,
+        "generation_s": round(time.perf_counter() - started, 1),
+    }
+    (out / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+    return out / MANIFEST
+
+
+def read_manifest(data_dir: str | Path) -> list[dict]:
+    """Records of a generated dataset; checks that the manifest and every file it names exist."""
+    data_dir = Path(data_dir)
+    path = data_dir / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(f"dataset manifest {path} not found (generate it with python -m perception.dataset)")
+    records = []
+    with open(path) as fh:
+        for lineno, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+                _ = rec["rgb"], rec["labels"], rec["gsd_m"], rec["field"]
+            except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                raise ValueError(f"{path}:{lineno}: bad manifest record ({exc})") from exc
+            records.append(rec)
+    if not records:
+        raise ValueError(f"dataset manifest {path} is empty")
+    return records
+
+
+def load_pair(data_dir: str | Path, record: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(rgb H x W x 3 uint8 RGB, labels H x W uint8) of one manifest record."""
+    data_dir = Path(data_dir)
+    rgb_path, lab_path = data_dir / record["rgb"], data_dir / record["labels"]
+    bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise FileNotFoundError(f"dataset image {rgb_path} missing or unreadable")
+    labels = cv2.imread(str(lab_path), cv2.IMREAD_UNCHANGED)
+    if labels is None:
+        raise FileNotFoundError(f"dataset labels {lab_path} missing or unreadable")
+    if labels.shape != bgr.shape[:2]:
+        raise ValueError(f"dataset pair {rgb_path.name}: labels {labels.shape} do not match image {bgr.shape[:2]}")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), labels
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Render ERFNet training / validation pairs.")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--split", choices=("train", "val"), default="train")
+    p.add_argument("--per-field", type=int, default=1200, help="renders per field")
+    p.add_argument("--real", type=Path, action="append", default=None, help="real field folder(s) (default: potato-north when present)")
+    p.add_argument("--no-real", action="store_true", help="procedural fields only")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
+    p.add_argument("--time-budget-min", type=float, default=None)
+    args = p.parse_args(argv)
+    sources = default_sources(args.split, [] if args.no_real else args.real)
+    manifest = generate_dataset(
+        args.out,
+        sources,
+        args.per_field,
+        gsds=VAL_GSDS_M if args.split == "val" else None,
+        seed=args.seed,
+        renderer=args.renderer,
+        time_budget_s=None if args.time_budget_min is None else 60.0 * args.time_budget_min,
+    )
+    summary = json.loads((manifest.parent / SUMMARY).read_text())
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

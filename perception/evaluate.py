@@ -1,0 +1,143 @@
+"""`python -m perception.evaluate --weights FILE`: mIoU per GSD bin on held-out fields.
+
+Held-out fields: procedural seed 201 (30 x 20 m, never trained on) and, when present, the
+eastern 25 % of potato-north.  Renders come straight from sim.world.World at the bin-centre
+GSDs; scores pool the confusion matrix of all images of a bin (pixels labelled IGNORE, e.g.
+outside the held-out region, are not scored).  The per-image mean mIoU (NaN classes excluded)
+is reported beside it.  The last line printed is one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from perception.metrics import confusion_matrix, evaluate, scores_from_confusion
+
+
+def gsd_bin(gsd_m: float, width_cm: float = 0.5) -> str:
+    """Bin label (centre, cm/px) of a GSD: 0.5 cm wide bins centred on 1.0, 1.5, ... cm/px."""
+    if not (gsd_m > 0):
+        raise ValueError(f"gsd_m must be > 0, got {gsd_m!r}")
+    centre = round(gsd_m * 100.0 / width_cm) * width_cm
+    return f"{centre:.1f}"
+
+
+def score_samples(
+    segment: Callable[[list[np.ndarray]], list[np.ndarray]],
+    samples: Iterable[tuple[str, float, np.ndarray, np.ndarray]],
+    batch: int = 4,
+) -> dict:
+    """Scores per field and GSD bin of (field name, gsd_m, rgb, labels) samples.
+
+    Returns {field: {bin: {"miou", "miou_interest", "iou", "miou_image_mean", "images"}}}.
+    """
+    conf: dict[tuple[str, str], np.ndarray] = {}
+    per_image: dict[tuple[str, str], list[float]] = {}
+    pending: list[tuple[str, float, np.ndarray, np.ndarray]] = []
+
+    def flush() -> None:
+        preds = segment([s[2] for s in pending])
+        for (name, gsd, _, labels), pred in zip(pending, preds):
+            key = (name, gsd_bin(gsd))
+            c = confusion_matrix(labels, pred)
+            conf[key] = conf.get(key, 0) + c
+            m = scores_from_confusion(c).miou
+            if not math.isnan(m):
+                per_image.setdefault(key, []).append(m)
+        pending.clear()
+
+    for sample in samples:
+        pending.append(sample)
+        if len(pending) >= batch:
+            flush()
+    if pending:
+        flush()
+    out: dict = {}
+    for (name, b), c in sorted(conf.items(), key=lambda kv: (kv[0][0], float(kv[0][1]))):
+        s = scores_from_confusion(c)
+        imgs = per_image.get((name, b), [])
+        out.setdefault(name, {})[b] = {
+            "miou": s.miou,
+            "miou_interest": s.miou_interest,
+            "iou": list(s.iou),
+            "miou_image_mean": float(np.mean(imgs)) if imgs else float("nan"),
+            "images": int(len(imgs)),
+        }
+    return out
+
+
+def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto"):
+    """Yield (field name, gsd, rgb, labels) renders of the held-out sources at the validation GSDs."""
+    from perception.dataset import VAL_GSDS_M, Region, default_sources, render_samples
+    from sim.camera import CameraModel
+    from sim.world import World
+
+    rng = np.random.default_rng(seed)
+    camera = CameraModel()
+    sources = default_sources("val", None if include_real else [])
+    for source in sources:
+        field = source.load()
+        region = source.region(field) if source.region else Region.whole(field)
+        gsds = [g for g in VAL_GSDS_M for _ in range(per_bin)]
+        with World(field, renderer=renderer) as world:
+            for _pose, gsd, rgb, labels in render_samples(world, field, region, camera, gsds, rng):
+                yield source.name, gsd, rgb, labels
+        del field
+
+
+def format_table(scores: dict) -> str:
+    lines = []
+    for name, bins in scores.items():
+        lines.append(f"{name}")
+        lines.append("  GSD cm/px  mIoU   mIoU(crop,weed)  IoU soil/crop/weed   per-image mIoU  images")
+        for b, s in bins.items():
+            iou = "/".join(f"{v:.3f}" for v in s["iou"])
+            lines.append(
+                f"  {b:>8}  {s['miou']:.3f}  {s['miou_interest']:.3f}            {iou}  {s['miou_image_mean']:.3f}           {s['images']}"
+            )
+    return "\n".join(lines)
+
+
+def _nan_to_none(value):
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nan_to_none(v) for v in value]
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    from perception.inference import Segmenter
+    from perception.weights import DEFAULT_WEIGHTS
+
+    p = argparse.ArgumentParser(prog="python -m perception.evaluate", description=__doc__.splitlines()[0])
+    p.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    p.add_argument("--per-bin", type=int, default=12, help="renders per GSD bin and field")
+    p.add_argument("--no-real", action="store_true", help="skip potato-north even when present")
+    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
+    p.add_argument("--seed", type=int, default=12345)
+    args = p.parse_args(argv)
+    if args.per_bin < 1:
+        p.error("--per-bin must be >= 1")
+    t0 = time.perf_counter()
+    seg = Segmenter(args.weights, precision=args.precision)
+    scores = score_samples(seg.segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer))
+    print(format_table(scores), file=sys.stderr)
+    result = {"weights": str(args.weights), "precision": seg.precision, "per_bin": args.per_bin,
+              "scores": scores, "eval_s": round(time.perf_counter() - t0, 1)}
+    print(json.dumps(_nan_to_none(result)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""The fused field map: every segmented image projected onto a label raster over the field.
+
+Grid: cells of `cell_px` x `cell_px` field pixels (cell_px = 1: the field's own resolution).
+Cell (col, row) covers field pixels [col*k, (col+1)*k) x [row*k, (row+1)*k); partial cells at
+the east / south edges (when the field size is not a multiple of k) are dropped.  The ground
+truth on a coarser grid is the field label at each cell's centre pixel (nearest neighbour),
+so it stays pixel-exact and never blends classes.
+
+Each cell keeps the label of the highest-resolution observation (lowest GSD) that covered its
+centre; among equal GSDs the latest observation wins.  Cells never observed hold UNOBSERVED,
+which perception.metrics scores as a class that never matches (wrong for every class).
+
+Projection: through Capture.image_to_field (image pixels -> field pixels, continuous
+convention, pixel (c, r) centred at (c+0.5, r+0.5)).  Each observation is warped with
+cv2.warpAffine (nearest) into the bounding box of its footprint only, never over the field.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from perception.metrics import UNOBSERVED, SegmentationScores, confusion_matrix, scores_from_confusion
+from sim.field import Field
+
+_OUTSIDE = 255  # border value of the warp: cell centre outside the image
+
+
+def translation(dx: float, dy: float) -> np.ndarray:
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def cell_from_image(image_to_field: np.ndarray, cell_px: int) -> np.ndarray:
+    """3x3 map from image pixels to continuous cell coordinates (cell = cell_px field pixels)."""
+    h = np.asarray(image_to_field, dtype=np.float64)
+    if h.shape != (3, 3):
+        raise ValueError(f"image_to_field must be 3 x 3, got {h.shape}")
+    return np.diag([1.0 / cell_px, 1.0 / cell_px, 1.0]) @ h
+
+
+def footprint_bbox(
+    image_to_cell: np.ndarray, image_w: int, image_h: int, grid_w: int, grid_h: int
+) -> tuple[int, int, int, int] | None:
+    """Integer cell box [x0, x1) x [y0, y1) holding the image footprint, clipped to the grid; None if empty."""
+    corners = np.array([[0, 0, 1], [image_w, 0, 1], [image_w, image_h, 1], [0, image_h, 1]], dtype=np.float64)
+    pts = corners @ image_to_cell.T
+    pts = pts[:, :2] / pts[:, 2:3]
+    x0 = max(0, int(math.floor(pts[:, 0].min())))
+    y0 = max(0, int(math.floor(pts[:, 1].min())))
+    x1 = min(grid_w, int(math.ceil(pts[:, 0].max())))
+    y1 = min(grid_h, int(math.ceil(pts[:, 1].max())))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return x0, y0, x1, y1
+
+
+def warp_labels_to_cells(
+    labels: np.ndarray, image_to_cell: np.ndarray, box: tuple[int, int, int, int]
+) -> np.ndarray:
+    """Image labels sampled (nearest) at the centres of the cells in `box`; 255 where the centre is outside the image.
+
+    cv2 puts pixel centres at integer coordinates, we at +0.5: cell index x in the box is the
+    continuous cell point (x0 + x + 0.5), whose image point u maps to cv2's u - 0.5.
+    """
+    x0, y0, x1, y1 = box
+    cell_to_image = np.linalg.inv(image_to_cell)
+    m = translation(-0.5, -0.5) @ cell_to_image @ translation(x0 + 0.5, y0 + 0.5)
+    return cv2.warpAffine(
+        np.ascontiguousarray(labels),
+        m[:2],
+        (x1 - x0, y1 - y0),
+        flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=_OUTSIDE,
+    )
+
+
+class FieldMap:
+    """Label raster over the field fused from segmented images, best (lowest) GSD per cell."""
+
+    def __init__(self, field_height_px: int, field_width_px: int, cell_px: int = 1) -> None:
+        if int(cell_px) != cell_px or cell_px < 1:
+            raise ValueError(f"cell_px must be a positive integer, got {cell_px!r}")
+        if field_height_px < cell_px or field_width_px < cell_px:
+            raise ValueError(f"field of {field_width_px} x {field_height_px} px is smaller than one cell of {cell_px} px")
+        self.cell_px = int(cell_px)
+        self.field_shape = (int(field_height_px), int(field_width_px))
+        gh, gw = field_height_px // self.cell_px, field_width_px // self.cell_px
+        self.labels = np.full((gh, gw), UNOBSERVED, dtype=np.uint8)
+        self.best_gsd = np.full((gh, gw), np.inf, dtype=np.float32)
+        self.observations = 0
+
+    @classmethod
+    def for_field(cls, field: Field, cell_m: float | None = None) -> "FieldMap":
+        """A map over `field`; cell_m (metres) rounds to a whole number of field pixels (None: the field's own)."""
+        if cell_m is None:
+            k = 1
+        else:
+            if not (cell_m > 0):
+                raise ValueError(f"cell_m must be > 0 m, got {cell_m!r}")
+            k = max(1, int(round(cell_m / field.gsd_m)))
+        return cls(field.height_px, field.width_px, k)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.labels.shape  # type: ignore[return-value]
+
+    def add(self, labels: np.ndarray, image_to_field: np.ndarray, gsd_m: float) -> int:
+        """Fuse one segmented image; returns the number of cells it updated."""
+        labels = np.asarray(labels)
+        if labels.ndim != 2 or labels.dtype != np.uint8:
+            raise ValueError(f"labels must be H x W uint8, got {labels.shape} {labels.dtype}")
+        if labels.size and labels.max() >= UNOBSERVED:
+            raise ValueError(f"labels must be classes < {UNOBSERVED}, got max {int(labels.max())}")
+        if not (gsd_m > 0):
+            raise ValueError(f"gsd_m must be > 0, got {gsd_m!r}")
+        a = cell_from_image(image_to_field, self.cell_px)
+        box = footprint_bbox(a, labels.shape[1], labels.shape[0], self.shape[1], self.shape[0])
+        if box is None:
+            return 0
+        x0, y0, x1, y1 = box
+        obs = warp_labels_to_cells(labels, a, box)
+        best = self.best_gsd[y0:y1, x0:x1]
+        update = (obs != _OUTSIDE) & (np.float32(gsd_m) <= best)
+        self.labels[y0:y1, x0:x1][update] = obs[update]
+        best[update] = np.float32(gsd_m)
+        self.observations += 1
+        return int(update.sum())
+
+    def add_capture(self, capture, labels: np.ndarray) -> int:
+        """Fuse the segmentation `labels` of a sim.capture.Capture."""
+        return self.add(labels, capture.image_to_field, capture.gsd_m)
+
+    def ground_truth(self, field_labels: np.ndarray) -> np.ndarray:
+        """Field ground truth on this map's grid (label at each cell's centre pixel)."""
+        field_labels = np.asarray(field_labels)
+        if field_labels.shape != self.field_shape:
+            raise ValueError(f"field labels shape {field_labels.shape} != map's field shape {self.field_shape}")
+        k = self.cell_px
+        if k == 1:
+            return field_labels
+        gh, gw = self.shape
+        return field_labels[k // 2 : gh * k : k, k // 2 : gw * k : k]
+
+    def observed_fraction(self) -> float:
+        return float((self.labels != UNOBSERVED).mean())
+
+    def confusion(self, field_labels: np.ndarray, num_classes: int = 3) -> np.ndarray:
+        return confusion_matrix(self.ground_truth(field_labels), self.labels, num_classes)
+
+    def evaluate(self, field_labels: np.ndarray, num_classes: int = 3) -> SegmentationScores:
+        """Field mIoU against the ground truth; unobserved cells count as wrong."""
+        return scores_from_confusion(self.confusion(field_labels, num_classes))

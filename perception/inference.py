@@ -1,0 +1,210 @@
+"""CPU inference: ERFNet weights -> H x W uint8 labels (0 soil, 1 crop, 2 weed) per RGB image.
+
+Speed on CPU comes from three things, all checked to keep the labels of the fp32 network
+(>= 99 % of pixels, see tests/test_erfnet.py):
+- bf16 where the CPU has native bf16 matrix units (AMX-BF16 / AVX512-BF16 via oneDNN); the
+  network is cast to bf16 as a whole, which is faster than autocast because no per-op casts remain;
+- TorchScript trace + freeze per input shape (folds BatchNorm into the convolutions, fuses ReLUs);
+- channels_last memory format.
+Input normalisation comes from the weights metadata, never from here.
+"""
+from __future__ import annotations
+
+import copy
+import os
+import statistics
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from perception.erfnet import ERFNet, pad_amounts
+from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation
+
+PRECISIONS = ("auto", "bf16", "fp32")
+
+
+def cpu_supports_bf16() -> bool:
+    """True when oneDNN reports native bf16 support on this CPU (AVX512-BF16 or AMX-BF16)."""
+    try:
+        return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def resolve_precision(precision: str) -> str:
+    """'auto' -> 'bf16' where the CPU supports it natively, else 'fp32'."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if precision == "auto":
+        return "bf16" if cpu_supports_bf16() else "fp32"
+    return precision
+
+
+def normalise_batch(images: np.ndarray, mean: Sequence[float], std: Sequence[float]) -> torch.Tensor:
+    """N x H x W x 3 uint8 -> N x 3 x H x W float32 (channels_last), (x/255 - mean) / std."""
+    x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255.0)
+    m = torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1)
+    s = torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1)
+    return ((x - m) / s).contiguous(memory_format=torch.channels_last)
+
+
+class _Core(nn.Module):
+    """Encoder + decoder on an input already padded to a multiple of 8 (what gets traced)."""
+
+    def __init__(self, net: ERFNet) -> None:
+        super().__init__()
+        self.encoder = net.encoder
+        self.decoder = net.decoder
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.decoder(self.encoder(x))
+
+
+def _check_image(img: Any, index: int) -> np.ndarray:
+    arr = np.asarray(img)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise ValueError(f"image {index}: expected H x W x 3 uint8 RGB, got shape {arr.shape} dtype {arr.dtype}")
+    if arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise ValueError(f"image {index}: empty image {arr.shape}")
+    return arr
+
+
+class Segmenter:
+    """Segments RGB images with ERFNet on the CPU.
+
+    Segmenter(weights=None) loads DEFAULT_WEIGHTS; Segmenter(model=net, normalisation=...) wraps
+    an in-memory network (e.g. a random init in tests or the net being trained).
+    """
+
+    def __init__(
+        self,
+        weights: str | Path | None = None,
+        *,
+        model: ERFNet | None = None,
+        normalisation: dict | None = None,
+        threads: int | None = None,
+        precision: str = "auto",
+        jit: bool = True,
+    ) -> None:
+        if model is not None and weights is not None:
+            raise ValueError("give either weights (a file) or model (in memory), not both")
+        if model is None:
+            model, meta = load_weights(weights if weights is not None else DEFAULT_WEIGHTS)
+            self.weights_path: Path | None = Path(weights) if weights is not None else DEFAULT_WEIGHTS
+            self.metadata: dict = meta
+            norm = meta["input_normalisation"]
+        else:
+            self.weights_path = None
+            self.metadata = {}
+            norm = normalisation if normalisation is not None else DEFAULT_NORMALISATION
+        self.normalisation = validate_normalisation(norm, "Segmenter normalisation")
+        self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)
+        if self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads!r}")
+        torch.set_num_threads(self.threads)
+        self.precision = resolve_precision(precision)
+        self.jit = bool(jit)
+        self.num_classes = int(model.num_classes)
+        core = _Core(copy.deepcopy(model)).eval()
+        core = core.to(memory_format=torch.channels_last)
+        self._dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
+        self._core = core.to(self._dtype)
+        self._traced: dict[tuple[int, int, int], torch.jit.ScriptModule] = {}
+
+    def _module_for(self, x: torch.Tensor):
+        if not self.jit:
+            return self._core
+        key = tuple(int(v) for v in x.shape[:1]) + tuple(int(v) for v in x.shape[2:])
+        mod = self._traced.get(key)
+        if mod is None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                mod = torch.jit.freeze(torch.jit.trace(self._core, x))
+            self._traced[key] = mod
+        return mod
+
+    def logits(self, images: np.ndarray) -> torch.Tensor:
+        """N x H x W x 3 uint8 (one size) -> N x C x H x W float32 logits."""
+        n, h, w = images.shape[:3]
+        x = normalise_batch(images, self.normalisation["mean"], self.normalisation["std"])
+        pad_h, pad_w = pad_amounts(h, w)
+        if pad_h or pad_w:
+            mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
+            x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
+        x = x.to(self._dtype)
+        with torch.inference_mode():
+            out = self._module_for(x)(x)
+        return out[:, :, :h, :w].float()
+
+    def segment_array(self, images: np.ndarray) -> np.ndarray:
+        """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
+        with torch.inference_mode():
+            return self.logits(images).argmax(dim=1).to(torch.uint8).numpy()
+
+    def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
+        """Segment a batch.
+
+        images: an N x H x W x 3 uint8 array (returns N x H x W uint8), a list of H x W x 3 uint8
+        arrays of any sizes (returns a list of H x W uint8, same order), or a single H x W x 3
+        image (returns H x W uint8).
+        """
+        if isinstance(images, np.ndarray):
+            if images.ndim == 3:
+                return self.segment_array(_check_image(images, 0)[None])[0]
+            if images.ndim != 4 or images.shape[3] != 3 or images.dtype != np.uint8:
+                raise ValueError(f"images: expected N x H x W x 3 uint8, got shape {images.shape} dtype {images.dtype}")
+            return self.segment_array(images)
+        imgs = [_check_image(img, i) for i, img in enumerate(images)]
+        out: list[np.ndarray | None] = [None] * len(imgs)
+        by_size: dict[tuple[int, int], list[int]] = {}
+        for i, img in enumerate(imgs):
+            by_size.setdefault(img.shape[:2], []).append(i)
+        for idx in by_size.values():
+            labels = self.segment_array(np.stack([imgs[i] for i in idx]))
+            for j, i in enumerate(idx):
+                out[i] = labels[j]
+        return out  # type: ignore[return-value]
+
+    __call__ = segment
+
+
+def _median_ms(seg: Segmenter, image: np.ndarray, repeats: int) -> float:
+    seg.segment(image)  # trace + warm-up
+    seg.segment(image)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        seg.segment(image)
+        times.append((time.perf_counter() - t0) * 1000.0)
+    return statistics.median(times)
+
+
+def benchmark_segment(weights: str | Path | None = None, repeats: int = 15) -> dict:
+    """Median ms to segment one 480 x 360 image (batch 1): bf16 path (where supported) and fp32.
+
+    Uses the shipped weights when present (speed does not depend on the values), else a
+    random-initialised ERFNet.
+    """
+    path = Path(weights) if weights is not None else DEFAULT_WEIGHTS
+    if weights is None and not path.is_file():
+        torch.manual_seed(0)
+        kwargs: dict = {"model": ERFNet().eval()}
+        source = "random-init"
+    else:
+        kwargs = {"weights": path}
+        source = str(path)
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, size=(360, 480, 3), dtype=np.uint8)
+    result: dict = {"segment_weights": source, "segment_threads": os.cpu_count() or 1}
+    fast = Segmenter(precision="auto", **kwargs)
+    result["segment_precision"] = fast.precision
+    result["segment_ms"] = round(_median_ms(fast, image, repeats), 2)
+    fp32 = Segmenter(precision="fp32", **kwargs)
+    result["segment_ms_fp32"] = round(_median_ms(fp32, image, repeats), 2)
+    return result

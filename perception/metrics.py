@@ -1,0 +1,113 @@
+"""Segmentation metrics: semantic ratio, confusion matrix, IoU per class and mIoU.
+
+Conventions:
+- Ground-truth pixels labelled IGNORE (255) are left out of every count.
+- A prediction value outside 0..C-1 (e.g. UNOBSERVED = 254 in the fused field map) is a class
+  that never matches: it counts against the ground-truth class of that pixel (a false negative)
+  and as nobody's false positive.  The confusion matrix therefore has C + 1 columns, the last
+  one collecting such predictions.
+- The IoU of a class absent from both the ground truth and the prediction is NaN (undefined),
+  and NaN IoUs are excluded from means; a mean over no defined class is NaN.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from sim.field import CROP, IGNORE, SOIL, WEED
+
+ALL_CLASSES: tuple[int, ...] = (SOIL, CROP, WEED)
+CLASSES_OF_INTEREST: tuple[int, ...] = (CROP, WEED)
+UNOBSERVED = 254
+
+
+def semantic_ratio(pred: np.ndarray, classes: Sequence[int] = CLASSES_OF_INTEREST) -> float:
+    """sigma = fraction of the image's pixels predicted as one of `classes` (crop and weed by default)."""
+    pred = np.asarray(pred)
+    if pred.size == 0:
+        raise ValueError("semantic_ratio: empty prediction")
+    if len(classes) == 0:
+        raise ValueError("semantic_ratio: classes must not be empty")
+    return float(np.isin(pred, np.asarray(classes)).mean())
+
+
+def confusion_matrix(
+    gt: np.ndarray, pred: np.ndarray, num_classes: int = 3, ignore_label: int = IGNORE
+) -> np.ndarray:
+    """Counts, rows = ground truth 0..C-1, columns = prediction 0..C-1 plus one 'other' column.
+
+    Pixels whose ground truth is `ignore_label` are skipped; ground-truth values other than
+    0..C-1 and ignore_label are an error.
+    """
+    gt = np.asarray(gt)
+    pred = np.asarray(pred)
+    if gt.shape != pred.shape:
+        raise ValueError(f"confusion_matrix: gt shape {gt.shape} != pred shape {pred.shape}")
+    if num_classes < 1:
+        raise ValueError(f"num_classes must be >= 1, got {num_classes}")
+    g = gt.ravel().astype(np.int64)
+    p = pred.ravel().astype(np.int64)
+    keep = g != ignore_label
+    g, p = g[keep], p[keep]
+    if g.size and (g.min() < 0 or g.max() >= num_classes):
+        bad = np.unique(g[(g < 0) | (g >= num_classes)])[:5]
+        raise ValueError(f"confusion_matrix: ground truth has labels {bad.tolist()} outside 0..{num_classes - 1} and {ignore_label}")
+    p = np.where((p >= 0) & (p < num_classes), p, num_classes)
+    counts = np.bincount(g * (num_classes + 1) + p, minlength=num_classes * (num_classes + 1))
+    return counts.reshape(num_classes, num_classes + 1)
+
+
+def iou_per_class(conf: np.ndarray) -> np.ndarray:
+    """IoU per class from a C x (C+1) confusion matrix; NaN where a class is in neither gt nor prediction."""
+    conf = np.asarray(conf, dtype=np.float64)
+    c = conf.shape[0]
+    if conf.ndim != 2 or conf.shape[1] not in (c, c + 1):
+        raise ValueError(f"iou_per_class: expected a C x C or C x (C+1) matrix, got {conf.shape}")
+    tp = np.diag(conf[:, :c])
+    union = conf.sum(axis=1) + conf[:, :c].sum(axis=0) - tp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(union > 0, tp / np.where(union > 0, union, 1), np.nan)
+
+
+def mean_iou(ious: np.ndarray, classes: Sequence[int] | None = None) -> float:
+    """Mean of the defined (non-NaN) IoUs of `classes` (all classes when None); NaN if none is defined."""
+    ious = np.asarray(ious, dtype=np.float64)
+    sel = ious if classes is None else ious[list(classes)]
+    sel = sel[~np.isnan(sel)]
+    return float(sel.mean()) if sel.size else float("nan")
+
+
+@dataclass(frozen=True)
+class SegmentationScores:
+    """IoU per class (soil, crop, weed), mIoU over all classes and over the classes of interest."""
+
+    iou: tuple[float, ...]
+    miou: float
+    miou_interest: float
+    pixels: int
+
+    def as_dict(self) -> dict:
+        return {"iou": list(self.iou), "miou": self.miou, "miou_interest": self.miou_interest, "pixels": self.pixels}
+
+
+def scores_from_confusion(conf: np.ndarray, classes_of_interest: Sequence[int] = CLASSES_OF_INTEREST) -> SegmentationScores:
+    ious = iou_per_class(conf)
+    return SegmentationScores(
+        iou=tuple(float(v) for v in ious),
+        miou=mean_iou(ious),
+        miou_interest=mean_iou(ious, classes_of_interest),
+        pixels=int(np.asarray(conf).sum()),
+    )
+
+
+def evaluate(
+    gt: np.ndarray,
+    pred: np.ndarray,
+    num_classes: int = 3,
+    classes_of_interest: Sequence[int] = CLASSES_OF_INTEREST,
+    ignore_label: int = IGNORE,
+) -> SegmentationScores:
+    """Scores of one prediction against its ground truth."""
+    return scores_from_confusion(confusion_matrix(gt, pred, num_classes, ignore_label), classes_of_interest)

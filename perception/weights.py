@@ -1,0 +1,143 @@
+"""Saving and loading ERFNet weights with a small metadata JSON beside them.
+
+The weights file holds only a state dict (loaded with ``torch.load(weights_only=True)``, so no
+code from the file ever runs).  The metadata ``<stem>.json`` beside it records what a user needs
+to trust and use the weights: input normalisation, classes, training fields, data size, epochs,
+validation mIoU per GSD bin and the parameter count.  Nothing git-specific is stored.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
+from sim.atomic import atomic_path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_WEIGHTS = REPO_ROOT / "assets" / "erfnet_weights.pt"
+FORMAT = "erfnet-state-dict-v1"
+
+# Per-channel mean / std of RGB in [0, 1].  Used when training does not measure its own; the
+# value actually used by a set of weights is always the one in its metadata.
+DEFAULT_NORMALISATION: dict[str, list[float]] = {"mean": [0.5, 0.5, 0.5], "std": [0.25, 0.25, 0.25]}
+
+
+def metadata_path(weights_path: str | Path) -> Path:
+    """The metadata JSON that belongs to a weights file: same folder and stem, suffix .json."""
+    return Path(weights_path).with_suffix(".json")
+
+
+def validate_normalisation(norm: Any, where: str) -> dict[str, list[float]]:
+    """Check an input normalisation dict {'mean': [3 floats], 'std': [3 floats > 0]}."""
+    if not isinstance(norm, dict) or "mean" not in norm or "std" not in norm:
+        raise ValueError(f"{where}: input_normalisation must be a dict with 'mean' and 'std', got {norm!r}")
+    mean = [float(v) for v in norm["mean"]]
+    std = [float(v) for v in norm["std"]]
+    if len(mean) != 3 or len(std) != 3 or not all(s > 0 and math.isfinite(s) for s in std):
+        raise ValueError(f"{where}: input_normalisation needs 3 means and 3 positive stds, got {norm!r}")
+    return {"mean": mean, "std": std}
+
+
+def save_weights(model: ERFNet, path: str | Path, metadata: dict[str, Any]) -> Path:
+    """Write the state dict and its metadata atomically (a reader never sees half a file).
+
+    `metadata` must contain 'input_normalisation'; 'format', 'num_classes' and
+    'parameter_count' are filled in here.
+    """
+    path = Path(path)
+    meta = dict(metadata)
+    meta["input_normalisation"] = validate_normalisation(meta.get("input_normalisation"), f"metadata for {path}")
+    meta["format"] = FORMAT
+    meta["num_classes"] = int(model.num_classes)
+    meta["parameter_count"] = count_parameters(model)
+    state = {k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+    with atomic_path(metadata_path(path)) as tmp:
+        tmp.write_text(json.dumps(_finite_or_none(meta), indent=2, allow_nan=False, default=_json_default) + "\n")
+    return path
+
+
+def load_metadata(path: str | Path) -> dict[str, Any]:
+    """Read and check the metadata JSON beside weights file `path`."""
+    mpath = metadata_path(path)
+    if not mpath.is_file():
+        raise FileNotFoundError(f"weights metadata {mpath} not found (expected beside {Path(path).name})")
+    try:
+        meta = json.loads(mpath.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"weights metadata {mpath} is not valid JSON: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise ValueError(f"weights metadata {mpath}: expected a JSON object, got {type(meta).__name__}")
+    meta["input_normalisation"] = validate_normalisation(meta.get("input_normalisation"), str(mpath))
+    return meta
+
+
+def load_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
+    """Load a state dict safely (weights_only) with clear errors for missing / corrupt files."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"ERFNet weights file {path} not found")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for garbage input
+        raise ValueError(f"ERFNet weights file {path} is corrupt or not a torch state dict: {exc}") from exc
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise ValueError(f"ERFNet weights file {path}: expected a dict of tensors (a state dict)")
+    return state
+
+
+def check_state_dict(state: dict[str, torch.Tensor], model: torch.nn.Module, where: str) -> None:
+    """Raise ValueError naming `where` if keys or tensor shapes differ from `model`'s."""
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise ValueError(
+            f"{where} does not match ERFNet: {len(missing)} missing keys (e.g. {missing[:3]}), "
+            f"{len(unexpected)} unexpected keys (e.g. {unexpected[:3]})"
+        )
+    wrong = [(k, tuple(state[k].shape), tuple(v.shape)) for k, v in expected.items() if state[k].shape != v.shape]
+    if wrong:
+        k, got, want = wrong[0]
+        raise ValueError(f"{where} does not match ERFNet: {len(wrong)} tensors of wrong shape, e.g. {k} {got} != {want}")
+
+
+def load_weights(path: str | Path | None = None) -> tuple[ERFNet, dict[str, Any]]:
+    """Build an ERFNet, load weights from `path` (default DEFAULT_WEIGHTS), return (model in eval mode, metadata)."""
+    path = Path(path) if path is not None else DEFAULT_WEIGHTS
+    state = load_state_dict(path)
+    meta = load_metadata(path)
+    num_classes = int(meta.get("num_classes", NUM_CLASSES))
+    model = ERFNet(num_classes=num_classes)
+    check_state_dict(state, model, f"ERFNet weights file {path}")
+    model.load_state_dict(state)
+    model.eval()
+    return model, meta
+
+
+def _json_default(value: object) -> object:
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _finite_or_none(value: Any) -> Any:
+    """Replace NaN / inf floats (e.g. the IoU of a GSD bin with no class present) by JSON null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    return value
