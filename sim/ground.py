@@ -33,15 +33,16 @@ MAX_TILE_PX = 4096
 OVERVIEW_TEXTURE_PX = 512  # level bound before any capture: longest tile side at most this
 COLLISION_THICKNESS_M = 0.1
 
-_QUAD_OBJ = """# ground tile quad in metres (body frame: south-west corner at the origin), UV (0, 0) south-west
+_QUAD_OBJ = """# ground tile quad in metres (body frame: south-west corner at the origin); UVs select the
+# unpadded tile inside its padded texture (UV (0, 0) is the texture's bottom-left)
 v 0 0 0
 v {w!r} 0 0
 v {w!r} {h!r} 0
 v 0 {h!r} 0
-vt 0 0
-vt {u1!r} 0
-vt {u1!r} 1
-vt 0 1
+vt {u0!r} {v0!r}
+vt {u1!r} {v0!r}
+vt {u1!r} {v1!r}
+vt {u0!r} {v1!r}
 vn 0 0 1
 f 1/1/1 2/2/1 3/3/1
 f 1/1/1 3/3/1 4/4/1
@@ -105,16 +106,71 @@ def tile_grid(width_px: int, height_px: int, max_tile_px: int = MAX_TILE_PX) -> 
 
 
 def max_level(width_px: int, height_px: int) -> int:
-    """Coarsest useful level: the one whose longest side has shrunk to about one texel."""
-    return max(0, int(math.floor(math.log2(max(padded_width(width_px), height_px)))))
+    """Coarsest useful level of a tile: the one whose longest side has shrunk to about one texel."""
+    return max(0, int(math.floor(math.log2(max(width_px, height_px)))))
 
 
-TEXTURE_ROW_ALIGN_PX = 64  # tile textures are padded to a width multiple of this (see level_shape)
+TEXTURE_ROW_ALIGN_PX = 64  # tile texture widths are a multiple of this (see level_shape)
+TILE_PAD_PX = 64  # texels of neighbouring field around each tile texture (see TextureLayout)
+
+
+@dataclass(frozen=True)
+class TextureLayout:
+    """Where a tile sits in its padded texture (full-resolution texels).
+
+    Each tile texture carries TILE_PAD_PX of the neighbouring field on every side (edge-replicated
+    outside the field) and is widened to a multiple of TEXTURE_ROW_ALIGN_PX.  Why: the EGL plugin
+    filters bilinearly with wrap-around, so an unpadded tile would blend its edge texels with the
+    opposite edge (visible seams); and widths must stay a multiple of 4 (see level_shape).  The
+    quad's UVs select the tile inside the padding; every level is a resize of the whole padded
+    image, so these fractions hold at every level.
+    """
+
+    width: int  # padded texture width
+    height: int  # padded texture height
+    left: int
+    top: int
+    tile_width: int
+    tile_height: int
+
+    def uv_rect(self) -> tuple[float, float, float, float]:
+        """(u0, v0, u1, v1) of the tile's south-west and north-east corners (v up from the bottom row)."""
+        bottom = self.height - self.top - self.tile_height
+        return (
+            self.left / self.width,
+            bottom / self.height,
+            (self.left + self.tile_width) / self.width,
+            (bottom + self.tile_height) / self.height,
+        )
 
 
 def padded_width(width_px: int, align: int = TEXTURE_ROW_ALIGN_PX) -> int:
-    """Texture width of a tile: its pixel width rounded up to a multiple of `align` (edge-replicated)."""
+    """width_px rounded up to a multiple of `align`."""
     return int(math.ceil(width_px / align) * align)
+
+
+def texture_layout(tile: "TileSpec", pad: int = TILE_PAD_PX) -> TextureLayout:
+    """Padded texture layout of a tile (see TextureLayout)."""
+    return TextureLayout(
+        width=padded_width(tile.width_px + 2 * pad),
+        height=tile.height_px + 2 * pad,
+        left=pad,
+        top=pad,
+        tile_width=tile.width_px,
+        tile_height=tile.height_px,
+    )
+
+
+def padded_tile_pixels(rgb: np.ndarray, tile: "TileSpec", layout: TextureLayout) -> np.ndarray:
+    """Full-resolution padded texture of a tile: neighbouring field around it, edges replicated."""
+    fh, fw = rgb.shape[:2]
+    r0, c0 = tile.r0 - layout.top, tile.c0 - layout.left
+    r1, c1 = r0 + layout.height, c0 + layout.width
+    cr0, cc0, cr1, cc1 = max(r0, 0), max(c0, 0), min(r1, fh), min(c1, fw)
+    crop = rgb[cr0:cr1, cc0:cc1]
+    if (cr0, cc0, cr1, cc1) == (r0, c0, r1, c1):
+        return np.ascontiguousarray(crop)
+    return cv2.copyMakeBorder(crop, cr0 - r0, r1 - cr1, cc0 - c0, c1 - cc1, cv2.BORDER_REPLICATE)
 
 
 def level_shape(texture_width_px: int, height_px: int, level: int) -> tuple[int, int]:
@@ -159,19 +215,13 @@ def field_digest(rgb: np.ndarray) -> str:
     return h.hexdigest()[:20]
 
 
-def make_level_image(rgb_tile: np.ndarray, level: int) -> np.ndarray:
-    """Area-averaged (cv2.INTER_AREA) texture of a full-resolution tile at `level`.
-
-    The tile is first padded on the east side to padded_width() by replicating its last column;
-    the ground quad shows only the unpadded fraction width / padded_width of the texture.
-    """
-    h, w = rgb_tile.shape[:2]
-    pw = padded_width(w)
-    tile = rgb_tile if pw == w else cv2.copyMakeBorder(rgb_tile, 0, 0, 0, pw - w, cv2.BORDER_REPLICATE)
-    lw, lh = level_shape(pw, h, level)
-    if (lw, lh) == (pw, h):
-        return np.ascontiguousarray(tile)
-    return cv2.resize(tile, (lw, lh), interpolation=cv2.INTER_AREA)
+def make_level_image(padded: np.ndarray, level: int) -> np.ndarray:
+    """Area-averaged (cv2.INTER_AREA) copy of a padded full-resolution tile texture at `level`."""
+    h, w = padded.shape[:2]
+    lw, lh = level_shape(w, h, level)
+    if (lw, lh) == (w, h):
+        return np.ascontiguousarray(padded)
+    return cv2.resize(padded, (lw, lh), interpolation=cv2.INTER_AREA)
 
 
 def _write_atomic_bmp(path: Path, rgb: np.ndarray) -> None:
@@ -203,7 +253,8 @@ class TextureCache:
         texture) between all bodies loaded from the same mesh file.
         """
         w_m, h_m = tile.width_px * self.field.gsd_m, tile.height_px * self.field.gsd_m
-        text = _QUAD_OBJ.format(w=w_m, h=h_m, u1=tile.width_px / padded_width(tile.width_px))
+        u0, v0, u1, v1 = texture_layout(tile).uv_rect()
+        text = _QUAD_OBJ.format(w=w_m, h=h_m, u0=u0, v0=v0, u1=u1, v1=v1)
         path = self.dir / f"t{self.max_tile_px}_r{tile.row}_c{tile.col}_g{self.field.gsd_m!r}.obj"
         if not path.exists() or path.read_text() != text:
             tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
@@ -213,10 +264,10 @@ class TextureCache:
 
     def path(self, tile: TileSpec, level: int) -> Path:
         """File of `tile` at `level`, built from the full-resolution field on first use."""
-        path = self.dir / f"t{self.max_tile_px}_r{tile.row}_c{tile.col}_L{level}.bmp"
+        path = self.dir / f"t{self.max_tile_px}p{TILE_PAD_PX}_r{tile.row}_c{tile.col}_L{level}.bmp"
         if not path.exists():
-            rgb = self.field.rgb[tile.r0 : tile.r1, tile.c0 : tile.c1]
-            _write_atomic_bmp(path, make_level_image(rgb, level))
+            padded = padded_tile_pixels(self.field.rgb, tile, texture_layout(tile))
+            _write_atomic_bmp(path, make_level_image(padded, level))
         return path
 
 

@@ -20,7 +20,9 @@ from sim.ground import (
     lod_level,
     make_level_image,
     max_level,
+    padded_tile_pixels,
     padded_width,
+    texture_layout,
     tile_grid,
 )
 from sim.render import to_cv2_inverse_map, world_to_image
@@ -96,21 +98,31 @@ def test_lod_level_rule():
     assert level_shape(4096, 3000, 12) == (4, 1)  # widths stay a multiple of 4 (EGL row alignment)
     assert level_shape(320, 10, 4) == (20, 1) and level_shape(320, 10, 5) == (8, 1)
     assert padded_width(300) == 320 and padded_width(4096) == 4096
+    assert level_shape(4224, 4224, 4) == (264, 264) and level_shape(4224, 4224, 6) == (64, 66)
     assert max_level(4096, 1000) == 12
 
 
 def test_level_images_are_area_averages_and_cached(tmp_path):
     rng = np.random.default_rng(0)
-    rgb = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
-    field = Field("r", rgb, np.zeros((64, 96), np.uint8), 0.01)
-    assert (make_level_image(rgb[:, :64], 2) == cv2.resize(rgb[:, :64], (16, 16), interpolation=cv2.INTER_AREA)).all()
+    rgb = rng.integers(0, 256, (100, 150, 3), dtype=np.uint8)
+    field = Field("r", rgb, np.zeros((100, 150), np.uint8), 0.01)
+    tile = tile_grid(150, 100, 64)[4]  # rows 64-100, cols 64-128: a 64 x 36 tile inside the field
+    lay = texture_layout(tile)
+    assert (lay.width, lay.height) == (192, 36 + 128)  # 64 + 64 + 64 rounded to a multiple of 64
+    padded = padded_tile_pixels(rgb, tile, lay)
+    # the tile itself sits at (top, left); around it the real neighbours, replicated past the field edge
+    assert (padded[64:100, 64:128] == rgb[64:100, 64:128]).all()
+    assert (padded[0:64, 0:64] == rgb[0:64, 0:64]).all()
+    assert (padded[100:, 64:128] == rgb[-1:, 64:128]).all()  # south of the field: last row repeated
+    assert (padded[64:100, 150:] == rgb[64:100, -1:]).all()  # east: neighbour up to the field edge, then repeated
+    u0, v0, u1, v1 = lay.uv_rect()
+    assert (u0 * lay.width, u1 * lay.width) == (64, 128) and (v0 * lay.height, v1 * lay.height) == (64, 100)
+    assert (make_level_image(padded, 2) == cv2.resize(padded, (48, 41), interpolation=cv2.INTER_AREA)).all()
     tc = TextureCache(field, tmp_path, max_tile_px=64)
-    tile = tile_grid(96, 64, 64)[1]  # 32 px wide: padded to 64 by repeating its last column
     path = tc.path(tile, 1)
     got = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
-    assert got.shape == (32, 32, 3)
-    padded = np.concatenate([rgb[:, 64:], np.repeat(rgb[:, -1:], 32, axis=1)], axis=1)
-    assert (got == cv2.resize(padded, (32, 32), interpolation=cv2.INTER_AREA)).all()
+    assert got.shape == (82, 96, 3)
+    assert (got == cv2.resize(padded, (96, 82), interpolation=cv2.INTER_AREA)).all()
     mtime = path.stat().st_mtime_ns
     assert TextureCache(field, tmp_path, max_tile_px=64).path(tile, 1).stat().st_mtime_ns == mtime  # reused
     other = rgb.copy()
@@ -168,8 +180,9 @@ def test_pixels_sample_the_texel_under_their_centre(renderer, cache):
             pts = pixel_centres_in_field(cap, SMALL_CAM)
             hit = (col == np.floor(pts[..., 0])) & (row == np.floor(pts[..., 1]))
             # TinyRenderer samples nearest exactly; EGL filters bilinearly, which on this linear code
-            # rounds to the same texel except at wrap-arounds of the code and at tile edges.
-            assert hit.mean() > (0.999 if renderer == "tiny" else 0.97), (z, yaw, hit.mean())
+            # rounds to the same texel except where the code wraps (col 255 -> 256).  Tile edges
+            # must not show: with unpadded textures EGL blended them with the opposite edge (~98 %).
+            assert hit.mean() > (0.999 if renderer == "tiny" else 0.992), (z, yaw, hit.mean())
 
 
 @pytest.mark.parametrize("renderer", RENDERERS)
