@@ -3,17 +3,22 @@
 Why tiles: one texture for a whole field would be far too large (EGL renders blank above about
 16k px, and TinyRenderer copies the texture into every model), so the field is cut into tiles of
 at most 4096 px, one static body each (thin box collision + textured quad visual on the same body,
-top surface at z = 0).
+top surface at z = 0).  Each tile has its own mesh file: the EGL plugin shares one graphics shape,
+and so one texture, between all bodies made from the same file.
 
 Why LOD: TinyRenderer samples textures nearest-neighbour without mipmaps, so a camera whose pixels
 are larger than the field's texels aliases badly.  Before a capture the ground binds, for each
 visible tile, the power-of-two texture level whose texel size is closest (in log scale) to the
 camera's GSD.  Levels are area-averaged (cv2.INTER_AREA) from the full-resolution field, built
 lazily and cached on disk as BMP (PyBullet's loadTexture needs files; BMP writes in ~20 ms and
-loads ~3x faster than PNG), keyed by a hash of the field's RGB.
+loads ~3x faster than PNG), keyed by a hash of the field's RGB.  LOD is used for EGL too: EGL's
+own mipmaps give about the same error against an area-averaged reference (measured 5.5 vs 5.8
+grey levels at 3 cm/px over a 0.5 cm/px noise field), while LOD avoids loading full-resolution
+textures (memory, load time) and is better at power-of-two ratios.
 
-Texture orientation (measured for both renderers): with the quad's UV (0, 0) at its south-west
-corner, the texture image's top row lands on the north edge, i.e. field row 0 at y = height_m.
+Texture orientation (measured for both renderers): UV (0, 0) is the texture image's bottom-left,
+so with the tile's south-west corner at the bottom-left of its UV rectangle the image's top row
+lands on the north edge, i.e. field row 0 at y = height_m.
 """
 from __future__ import annotations
 
