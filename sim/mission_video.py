@@ -80,8 +80,9 @@ class MissionVideo:
         if self._client < 0:
             return np.zeros((PANEL_H, PANEL_W, 3), np.uint8)
         x, y, z = self._uav
-        eye = (x - 6.0, y - 9.0, z + 5.0)
-        view = p.computeViewMatrix(eye, (x, y, z - 1.0), (0.0, 0.0, 1.0))
+        # behind (south of) the UAV and above it, looking down at about 45 degrees past it
+        eye = (x - 2.0, y - 8.0, z + 7.0)
+        view = p.computeViewMatrix(eye, (x, y + 0.5 * z, 0.3 * z), (0.0, 0.0, 1.0))
         proj = p.computeProjectionMatrixFOV(55.0, PANEL_W / PANEL_H, 0.2, 300.0)
         _, _, rgba, _, _ = p.getCameraImage(
             PANEL_W, PANEL_H, view, proj, flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self._client,
