@@ -216,10 +216,10 @@ class Mission:
     def run(self, observer: MissionObserver | None = None) -> MissionResult:
         cfg = self.config
         wall0 = time.perf_counter()
+        field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
         init_field = self._init_field()
         segmenter = Segmenter(cfg.weights)
         strategy, init_info = self._strategy(init_field, segmenter)
-        field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
         camera, h_max = cfg.camera, self.plan_altitude
         coverage = field_lawnmower(camera, field.width_m, field.height_m, h_max)
         route = [_Stop(w, "coverage") for w in coverage]
