@@ -35,12 +35,13 @@ def main(argv: list[str] | None = None) -> int:
         from sim.procedural_field import benchmark_fields
 
         part = benchmark_fields()
-        field = part.pop("field", None)
         results.update(part)
         print(f"fields: {part}", file=sys.stderr)
     if "render" not in skip:
+        from sim.field_io import DEFAULT_FIELD_SPEC, resolve_field
         from sim.world import benchmark_render
 
+        field = resolve_field(DEFAULT_FIELD_SPEC)  # the default field, as a mission renders it
         part = benchmark_render(field)
         results.update(part)
         print(f"render: {part}", file=sys.stderr)
