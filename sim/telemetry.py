@@ -7,12 +7,12 @@ os.replace) so a crash never leaves a half-written log.
 from __future__ import annotations
 
 import math
-import os
 from array import array
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from sim.atomic import atomic_path
 
 PHASES = ("flight", "segmentation", "planning", "ground")
 PHASE_CODES = {name: i for i, name in enumerate(PHASES)}
@@ -118,19 +118,10 @@ def load_npz(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _atomic_write(path: Path, write, binary: bool) -> Path:
+    """Write through sim.atomic.atomic_path into an existing folder (a missing folder is an error)."""
     if not path.parent.is_dir():
         raise FileNotFoundError(f"folder for telemetry file does not exist: {path.parent}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb" if binary else "w") as f:
             write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
     return path
