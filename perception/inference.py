@@ -173,6 +173,18 @@ class Segmenter:
 
     __call__ = segment
 
+    def warmup(self, height: int = 360, width: int = 480, batch: int = 1) -> float:
+        """Trace and optimise for one input shape ahead of time (seconds taken).
+
+        The first call per shape traces and freezes the network (a few seconds on a busy 2-core
+        machine); a mission calls this before take-off so no image pays for it.
+        """
+        t0 = time.perf_counter()
+        img = np.zeros((batch, height, width, 3), np.uint8)
+        self.segment_array(img)
+        self.segment_array(img)  # the profiling executor optimises on the second run
+        return time.perf_counter() - t0
+
 
 def _median_ms(seg: Segmenter, image: np.ndarray, repeats: int) -> float:
     seg.segment(image)  # trace + warm-up
