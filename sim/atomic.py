@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from contextlib import contextmanager
@@ -26,11 +27,24 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 def write_json_atomic(path: str | Path, data: object) -> None:
+    """Strict JSON (NaN and infinities become null, e.g. the IoU of a class absent from an image)."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=2, allow_nan=False, default=_json_default) + "\n")
+        tmp.write_text(json.dumps(finite_or_none(data), indent=2, allow_nan=False, default=json_default) + "\n")
 
 
-def _json_default(value: object) -> object:
+def finite_or_none(value: object) -> object:
+    """Replace non-finite floats by None, recursively through dicts, lists and tuples."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_or_none(v) for v in value]
+    return value
+
+
+def json_default(value: object) -> object:
+    """json.dumps default: numpy scalars and arrays, paths."""
     import numpy as np
 
     if isinstance(value, np.generic):

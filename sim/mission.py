@@ -229,6 +229,7 @@ class Mission:
         world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
         home = (min(max(coverage[0].x, 0.0), field.width_m), min(max(coverage[0].y, 0.0), field.height_m))
         flight = FlightSim(client=world.client, limits=cfg.limits, home=home, telemetry_rate_hz=cfg.telemetry_rate_hz)
+        segmenter.warmup(camera.image_height_px, camera.image_width_px)  # tracing is not charged to the mission
         if observer is not None:
             flight.sample_hook = observer.on_flight_sample
             observer.on_start(world.client, field, fmap, f"{cfg.strategy} on {field.name}")

@@ -1,0 +1,28 @@
+"""Atomic writes: a result file is either complete or absent."""
+import json
+
+import numpy as np
+import pytest
+
+from sim.atomic import atomic_path, write_json_atomic
+
+
+def test_json_is_strict_and_complete(tmp_path):
+    path = tmp_path / "sub" / "r.json"
+    write_json_atomic(path, {"a": float("nan"), "b": [np.float64(1.5), float("inf")], "c": np.int64(3), "p": tmp_path})
+    data = json.loads(path.read_text())
+    assert data == {"a": None, "b": [1.5, None], "c": 3, "p": str(tmp_path)}
+    assert [p.name for p in path.parent.iterdir()] == ["r.json"]  # no temporary left behind
+
+
+def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "r.json"
+    path.write_text("old")
+    with pytest.raises(TypeError):
+        write_json_atomic(path, {"x": object()})
+    with pytest.raises(RuntimeError):
+        with atomic_path(path) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("crash mid-write")
+    assert path.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
