@@ -23,12 +23,16 @@ def _runs(levels: tuple[float, ...]) -> list[tuple[str, list[str]]]:
 
 
 def markdown_table(rows: list[dict]) -> str:
-    lines = ["| strategy | field mIoU | crop/weed mIoU | mission time (s) | flight / segm. / planning (s) | images | descents |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    region = any(r.get("region_miou") is not None for r in rows)
+    head = "| strategy | field mIoU | crop/weed mIoU |" + (" region mIoU |" if region else "")
+    lines = [head + " mission time (s) | flight / segm. / planning (s) | trapezoid formula (s) | images | descents |",
+             "| --- " * (8 + region) + "|"]
     for r in rows:
         t = r["time_s"]
-        lines.append(f"| {r['name']} | {r['miou']:.3f} | {r['miou_interest']:.3f} | {t['total']:.0f} | "
-                     f"{t['flight']:.0f} / {t['segmentation']:.1f} / {t['planning']:.1f} | {r['images']} | {r['descents']} |")
+        reg = f" {r['region_miou']:.3f} |" if region else ""
+        lines.append(f"| {r['name']} | {r['miou']:.3f} | {r['miou_interest']:.3f} |{reg} {t['total']:.0f} | "
+                     f"{t['flight']:.0f} / {t['segmentation']:.1f} / {t['planning']:.1f} | "
+                     f"{r['analytic_flight_time_s']:.0f} | {r['images']} | {r['descents']} |")
     return "\n".join(lines)
 
 
@@ -39,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gsd-levels", default=",".join(f"{g:g}" for g in DEFAULT_GSD_LEVELS_CM))
     ap.add_argument("--compute-time", default="measured")
     ap.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
+    ap.add_argument("--eval-region", default=None, help="X0,Y0,X1,Y1 (metres): also score this part of the field")
     ap.add_argument("--only", default="", help="comma-separated run names to fly (default: all)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
@@ -52,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
               "--renderer", args.renderer, "--no-progress"]
     if args.field:
         common += ["--field", args.field]
+    if args.eval_region:
+        common += ["--eval-region", args.eval_region]
     only = {s.strip() for s in args.only.split(",") if s.strip()}
     rows = []
     for name, extra in _runs(levels):
@@ -66,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         res = json.loads((out / "results.json").read_text())
         rows.append({"name": name, "miou": res["miou"], "miou_interest": res["miou_interest"], "time_s": res["time_s"],
                      "images": res["images"], "descents": len(res["descents"]), "field": res["field"],
-                     "analytic_flight_time_s": res["analytic_flight_time_s"], "wall_s": res["wall_s"]})
+                     "analytic_flight_time_s": res["analytic_flight_time_s"], "wall_s": res["wall_s"],
+                     "region_miou": (res.get("eval_region") or {}).get("miou")})
     print(markdown_table(rows))
     print(json.dumps({"field": rows[0]["field"] if rows else None, "runs": rows}))
     return 0

@@ -32,7 +32,7 @@ from sim.field import CLASS_NAMES, Field
 from sim.field_io import resolve_field
 from sim.flight import FlightDiverged, FlightSim, LegResult, Waypoint
 from sim.offline_init import check_has_ground_truth, initialisation_data
-from sim.region import observe_region
+from sim.region import map_scores_in, observe_region
 from sim.trajectory import Leg, TrajectoryLimits
 from sim.world import World
 
@@ -59,12 +59,17 @@ class MissionConfig:
     map_cell_m: float | None = 0.01
     telemetry_rate_hz: float = 20.0
     cache_dir: Path | None = None
+    eval_region_m: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1: also score this part
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGY_NAMES:
             raise ValueError(f"--strategy: unknown strategy {self.strategy!r}; expected one of {', '.join(STRATEGY_NAMES)}")
         if self.lawnmower_gsd_cm is not None and self.strategy != "lawnmower":
             raise ValueError("--gsd applies to --strategy lawnmower only (adaptive strategies start at the highest level)")
+        if self.eval_region_m is not None:
+            x0, y0, x1, y1 = self.eval_region_m
+            if not (x1 > x0 and y1 > y0):
+                raise ValueError(f"--eval-region: expected X0,Y0,X1,Y1 with X1 > X0 and Y1 > Y0 (metres), got {self.eval_region_m}")
         if self.compute_time_s is not None and not (math.isfinite(self.compute_time_s) and self.compute_time_s >= 0):
             raise ValueError(f"--compute-time: expected 'measured' or seconds >= 0, got {self.compute_time_s!r}")
 
@@ -291,13 +296,18 @@ class Mission:
             renderer = world.renderer
             world.close()
         scores = fmap.evaluate(field.labels)
+        region_scores = None
+        if cfg.eval_region_m is not None:
+            rs = map_scores_in(fmap, field, Rect(*cfg.eval_region_m))
+            region_scores = {"region_m": list(cfg.eval_region_m), "miou": rs.miou, "miou_interest": rs.miou_interest,
+                             "iou": {CLASS_NAMES[c]: rs.iou[c] for c in range(len(rs.iou))}}
         return MissionResult(
             config=cfg, field=field, status=status, images=images, descents=descents, legs=list(flight.legs),
             field_map=fmap, flight=flight, renderer=renderer, init=init_info,
             wall_s=time.perf_counter() - wall0,
             scores={"miou": scores.miou, "miou_interest": scores.miou_interest,
                     "iou": {CLASS_NAMES[c]: scores.iou[c] for c in range(len(scores.iou))},
-                    "observed_fraction": fmap.observed_fraction()},
+                    "observed_fraction": fmap.observed_fraction(), "region": region_scores},
         )
 
     def _latency(self, measured_s: float) -> float:

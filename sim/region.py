@@ -11,7 +11,8 @@ from typing import Sequence
 
 import numpy as np
 
-from perception.metrics import CLASSES_OF_INTEREST, confusion_matrix, scores_from_confusion
+from perception.field_map import FieldMap
+from perception.metrics import CLASSES_OF_INTEREST, SegmentationScores, confusion_matrix, scores_from_confusion
 from planner.coverage import Rect
 from sim.capture import Capture
 from sim.field import Field
@@ -72,3 +73,22 @@ def observe_region(
         conf += confusion_matrix(cap.labels[inside], sel, num_classes)
     sigma = interest / total if total else 0.0
     return RegionObservation(sigma=float(sigma), pixels=total, confusion=conf)
+
+
+def map_scores_in(field_map: FieldMap, field: Field, rect: Rect) -> SegmentationScores:
+    """Scores of the fused map over the cells whose centres lie inside `rect` (world metres).
+
+    Used to report accuracy on a held-out part of a field (e.g. the part of potato-north the
+    network never saw in training) beside the whole-field score.
+    """
+    k = field_map.cell_px
+    gh, gw = field_map.shape
+    cols = (np.arange(gw) + 0.5) * k * field.gsd_m
+    rows_y = field.height_m - (np.arange(gh) + 0.5) * k * field.gsd_m
+    c_sel = (cols >= rect.x0) & (cols < rect.x1)
+    r_sel = (rows_y >= rect.y0) & (rows_y < rect.y1)
+    if not c_sel.any() or not r_sel.any():
+        raise ValueError(f"evaluation region {rect} contains no map cell of field {field.name!r}")
+    truth = field_map.ground_truth(field.labels)[np.ix_(r_sel, c_sel)]
+    pred = field_map.labels[np.ix_(r_sel, c_sel)]
+    return scores_from_confusion(confusion_matrix(truth, pred))

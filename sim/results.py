@@ -38,6 +38,7 @@ def results_dict(result: MissionResult) -> dict:
         "miou_interest": result.scores["miou_interest"],
         "iou": result.scores["iou"],
         "observed_fraction": result.scores["observed_fraction"],
+        "eval_region": result.scores["region"],
         "map_cell_m": result.field_map.cell_px * result.field.gsd_m,
         "time_s": {"total": flight.time_s, "flight": flight.flight_s, "segmentation": seg, "planning": plan},
         "analytic_flight_time_s": sum(leg.analytic_s for leg in legs),

@@ -37,6 +37,17 @@ def _levels(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def parse_region(text: str) -> tuple[float, float, float, float]:
+    """'X0,Y0,X1,Y1' in metres (world frame: x east, y north, field from (0, 0))."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X0,Y0,X1,Y1 in metres, got {text!r}") from None
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"expected four numbers X0,Y0,X1,Y1, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sim.run", description="Fly an adaptive UAV mapping mission in PyBullet.")
     ap.add_argument("--strategy", required=True, choices=STRATEGY_NAMES, help="path planning strategy")
@@ -52,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--compute-time", type=parse_compute_time, default=None, metavar="measured|SECONDS",
                     help="hover time per segmentation / decision: the measured compute (default) or fixed seconds")
     ap.add_argument("--weights", type=Path, default=None, help="ERFNet weights (default: the shipped assets/erfnet_weights.pt)")
+    ap.add_argument("--eval-region", type=parse_region, default=None, metavar="X0,Y0,X1,Y1",
+                    help="also report the map's mIoU inside this rectangle (metres), e.g. a part held out from training")
     ap.add_argument("--out", type=Path, default=None, help="output folder for results.json, figures and telemetry")
     ap.add_argument("--video", type=Path, default=None, help="write an H.264 mp4 of the mission")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -70,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         config = MissionConfig(
             strategy=args.strategy, field=args.field, init_field=args.init_field, gsd_levels_cm=args.gsd_levels,
             lawnmower_gsd_cm=args.gsd, renderer=args.renderer, seed=args.seed, compute_time_s=args.compute_time,
-            weights=args.weights,
+            weights=args.weights, eval_region_m=args.eval_region,
         )
         mission = Mission(config, progress=None, log=lambda m: print(m, file=sys.stderr))
     except (ValueError, FileNotFoundError) as exc:

@@ -156,3 +156,19 @@ def test_tiny_mission_end_to_end(tmp_path, strategy):
         assert list(res["images_per_gsd"]) == ["3.00"]
     for name in ("trajectory.png", "map.png", "telemetry.npz", "telemetry.csv"):
         assert (out / name).stat().st_size > 0
+
+
+def test_map_scores_in_a_region_only_count_its_cells():
+    from perception.field_map import FieldMap
+    from sim.region import map_scores_in
+
+    field = _flat_field()  # 4 m x 3 m at 1 cm/px, east half crop
+    fmap = FieldMap.for_field(field, 0.02)
+    fmap.labels[:] = field.labels[1::2, 1::2]  # a perfect map ...
+    fmap.labels[:, :50] = 1  # ... except the western quarter, wrongly crop
+    whole = fmap.evaluate(field.labels)
+    east = map_scores_in(fmap, field, Rect(2.0, 0.0, 4.0, 3.0))
+    assert east.miou == pytest.approx(1.0)  # soil absent there: NaN, excluded
+    assert whole.miou < 0.9
+    with pytest.raises(ValueError, match="no map cell"):
+        map_scores_in(fmap, field, Rect(10.0, 10.0, 11.0, 11.0))
