@@ -18,7 +18,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from perception.metrics import confusion_matrix, evaluate, scores_from_confusion
+from perception.metrics import confusion_matrix, scores_from_confusion
 
 
 def gsd_bin(gsd_m: float, width_cm: float = 0.5) -> str:
