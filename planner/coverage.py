@@ -158,8 +158,13 @@ def descent_plan(
     parent: PlanWaypoint,
     altitude_m: float,
     next_waypoint: PlanWaypoint | None = None,
+    within: Rect | None = None,
 ) -> list[PlanWaypoint]:
     """Sub-lawnmower at altitude_m covering the footprint of `parent` (a waypoint at a higher altitude).
+
+    With `within` (the field's rectangle) only the part of the parent footprint inside it is
+    covered: a parent at the field's far edge reaches past it, and looking closer at ground
+    outside the field is wasted flight.
 
     Without `next_waypoint` it starts at the north-west corner.  With it, the start corner is the
     one whose sub-plan gives the shortest straight-line path parent -> sub-plan -> next_waypoint
@@ -168,6 +173,11 @@ def descent_plan(
     if not (altitude_m < parent.z):
         raise ValueError(f"descent altitude {altitude_m!r} m must be below the parent waypoint's {parent.z!r} m")
     rect = footprint_rect(camera, parent)
+    if within is not None:
+        clipped = rect.intersection(within)
+        if clipped is None:
+            raise ValueError(f"descent_plan: the footprint {rect} of the parent does not overlap {within}")
+        rect = clipped
     if next_waypoint is None:
         return lawnmower_over_rect(camera, rect, altitude_m, "nw")
     best: list[PlanWaypoint] | None = None
@@ -184,7 +194,8 @@ def descent_plan(
 
 
 def insert_descent(
-    plan: list[PlanWaypoint], index: int, camera: CameraModel, altitude_m: float, nearest_next: bool = True
+    plan: list[PlanWaypoint], index: int, camera: CameraModel, altitude_m: float, nearest_next: bool = True,
+    within: Rect | None = None,
 ) -> tuple[list[PlanWaypoint], list[PlanWaypoint]]:
     """Insert a descent over plan[index]'s footprint before plan[index + 1].
 
@@ -194,5 +205,5 @@ def insert_descent(
     if not 0 <= index < len(plan):
         raise ValueError(f"insert_descent: index {index!r} outside the plan of {len(plan)} waypoints")
     nxt = plan[index + 1] if nearest_next and index + 1 < len(plan) else None
-    sub = descent_plan(camera, plan[index], altitude_m, nxt)
+    sub = descent_plan(camera, plan[index], altitude_m, nxt, within)
     return plan[: index + 1] + sub + plan[index + 1 :], sub

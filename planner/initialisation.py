@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from planner.altitudes import AltitudeLevels
-from planner.coverage import PlanWaypoint, descent_plan, field_lawnmower
+from planner.coverage import PlanWaypoint, Rect, descent_plan, field_lawnmower
 
 ObserveFn = Callable[[list[PlanWaypoint], float], tuple[float, float]]
 FORMAT_VERSION = 1
@@ -153,11 +153,12 @@ def initialise(
         raise ValueError(f"initialisation needs at least two GSD levels, got {levels.gsd_cm}")
     camera = levels.camera
     plan = field_lawnmower(camera, field_width_m, field_height_m, levels.h_max)
+    field_rect = Rect(0.0, 0.0, field_width_m, field_height_m)
     regions: list[RegionRecord] = []
     for i, w in enumerate(plan):
         sigmas, mious = [], []
         for h, g in zip(levels.altitudes_m, levels.gsd_cm):
-            sub = [w] if h == levels.h_max else descent_plan(camera, w, h)
+            sub = [w] if h == levels.h_max else descent_plan(camera, w, h, within=field_rect)
             s, m = _checked(observe(sub, g / 100.0), f"region {i} at {g} cm/px")
             sigmas.append(s)
             mious.append(m)

@@ -228,6 +228,7 @@ class Mission:
         camera, h_max = cfg.camera, self.plan_altitude
         coverage = field_lawnmower(camera, field.width_m, field.height_m, h_max)
         route = [_Stop(w, "coverage") for w in coverage]
+        field_rect = Rect(0.0, 0.0, field.width_m, field.height_m)
         images: list[ImageRecord] = []
         descents: list[DescentRecord] = []
         fmap = FieldMap.for_field(field, cfg.map_cell_m)
@@ -270,7 +271,7 @@ class Mission:
                     decision = strategy.decide(sigma, h_max)
                     if decision.descend:
                         nxt = route[index + 1].waypoint if index + 1 < len(route) else None
-                        sub = descent_plan(camera, wp, decision.altitude_m, nxt)
+                        sub = descent_plan(camera, wp, decision.altitude_m, nxt, within=field_rect)
                         route[index + 1:index + 1] = [_Stop(w, "descent") for w in sub]
                         pending = _PendingDescent(record.index, region, sigma, decision.altitude_m, len(sub))
                     flight.hover(self._latency(time.perf_counter() - t0), "planning")

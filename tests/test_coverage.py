@@ -104,6 +104,23 @@ def test_descent_plan_covers_parent(gsd):
     assert all(overlap_area(r, target) > 0 for r in rects)
 
 
+def test_descent_plan_within_the_field_covers_only_the_inside_part():
+    # a 60 m field: the fifth 14.4 m column reaches to 72 m; a descent there covers x <= 60 m only
+    field = Rect(0.0, 0.0, 60.0, 40.0)
+    parent = field_lawnmower(CAM, 60.0, 40.0, H_MAX)[4]
+    h = CAM.altitude_for_gsd(0.01)
+    full = descent_plan(CAM, parent, h)
+    sub = descent_plan(CAM, parent, h, within=field)
+    inside = footprint_rect(CAM, parent).intersection(field)
+    rects = [footprint_rect(CAM, p) for p in sub]
+    _assert_no_overlap(rects)
+    assert covered_fraction(inside, rects, samples=60) == 1.0
+    assert len(sub) < len(full)
+    assert all(overlap_area(r, inside) > 0 for r in rects)
+    with pytest.raises(ValueError, match="does not overlap"):
+        descent_plan(CAM, PlanWaypoint(100.0, 100.0, H_MAX), h, within=field)
+
+
 def test_descent_plan_rejects_higher_altitude():
     with pytest.raises(ValueError):
         descent_plan(CAM, PlanWaypoint(0, 0, 10.0), 12.0)
