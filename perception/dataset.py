@@ -148,10 +148,8 @@ def folder_source(path: Path, part: str) -> Source:
         raise ValueError(f"part must be 'train', 'holdout' or 'whole', got {part!r}")
 
     def load() -> Field:
-        try:
-            from sim.field_io import load_field_folder
-        except ImportError:  # sim.field_io is written in parallel; read the plain folder format
-            load_field_folder = _read_field_folder
+        from sim.field_io import load_field_folder
+
         return load_field_folder(path)
 
     def region(field: Field) -> Region:
@@ -165,23 +163,6 @@ def folder_source(path: Path, part: str) -> Source:
     suffix = {"train": "-west75", "holdout": "-east25", "whole": ""}[part]
     return Source(f"{Path(path).name}{suffix}", load, region)
 
-
-def _read_field_folder(path: Path) -> Field:
-    """Minimal reader of the project's field folder format (field.json, rgb.*, labels.png)."""
-    path = Path(path)
-    meta_path = path / "field.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"field folder {path}: {meta_path.name} not found")
-    meta = json.loads(meta_path.read_text())
-    rgb_files = sorted(path.glob("rgb.*"))
-    if not rgb_files:
-        raise FileNotFoundError(f"field folder {path}: no rgb.* image")
-    bgr = cv2.imread(str(rgb_files[0]), cv2.IMREAD_COLOR)
-    labels = cv2.imread(str(path / "labels.png"), cv2.IMREAD_UNCHANGED)
-    if bgr is None or labels is None:
-        raise FileNotFoundError(f"field folder {path}: could not read {rgb_files[0].name} / labels.png")
-    return Field(str(meta.get("name", path.name)), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), labels, float(meta["gsd_m"]),
-                 source=str(meta.get("source", "")), license=str(meta.get("license", "")))
 
 
 def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> list[Source]:

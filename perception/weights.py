@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
-from sim.atomic import atomic_path
+from sim.atomic import atomic_path, finite_or_none, json_default
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_WEIGHTS = REPO_ROOT / "assets" / "erfnet_weights.pt"
@@ -58,7 +58,7 @@ def save_weights(model: ERFNet, path: str | Path, metadata: dict[str, Any]) -> P
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
     with atomic_path(metadata_path(path)) as tmp:
-        tmp.write_text(json.dumps(_finite_or_none(meta), indent=2, allow_nan=False, default=_json_default) + "\n")
+        tmp.write_text(json.dumps(finite_or_none(meta), indent=2, allow_nan=False, default=json_default) + "\n")
     return path
 
 
@@ -118,26 +118,3 @@ def load_weights(path: str | Path | None = None) -> tuple[ERFNet, dict[str, Any]
     model.load_state_dict(state)
     model.eval()
     return model, meta
-
-
-def _json_default(value: object) -> object:
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def _finite_or_none(value: Any) -> Any:
-    """Replace NaN / inf floats (e.g. the IoU of a GSD bin with no class present) by JSON null."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite_or_none(v) for v in value]
-    return value

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planner.altitudes import altitude_levels
-from planner.coverage import Rect, field_lawnmower, footprint_rect
+from planner.coverage import field_lawnmower, footprint_rect
 from planner.decision import Decision
 from planner.initialisation import InitialisationData, initialise
 from planner.strategies import (
