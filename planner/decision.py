@@ -31,11 +31,15 @@ Rule, for the sigma just observed at h_max and each candidate level h' < h_max:
                          otherwise continue.  sigma = 0 always continues.
 T(h') = descent_time_s(h') is the extra flight time of the descent (injected; the conductor
 computes it with the same Ruckig limits as the flight).  lambda is the price of time in mIoU per
-second: by default the mIoU a region gains per second of descent when the whole
-initialisation field is flown one level lower,
-  lambda = max(0, mean_regions(mIoU_{h_1} - mIoU_{h_max})) / T(h_1),   h_1 = next level below h_max,
-so a region is re-observed only where a descent pays better than flying everything lower.
-A user value may replace it.
+second (planner.strategies.make_strategy).  The mission uses the slope of the lawnmower curve on
+the initialisation field, per h_max region:
+  lambda = max(0, mean_regions(mIoU_{h_min} - mIoU_{h_max})) / dT_lm(h_min),
+  dT_lm(h) = (mission time of the whole-field lawnmower at h - at h_max) / number of h_max regions,
+so a region is re-observed only where a descent gains accuracy faster than flying the whole field
+at the lowest level would; that is what puts an adaptive mission above the lawnmower curve.
+Without lawnmower times the fallback is the gain of the next level h_1 per second of its descent,
+  lambda = max(0, mean_regions(mIoU_{h_1} - mIoU_{h_max})) / T(h_1).
+A user value may replace either.
 
 Properties (unit-tested): G* is non-decreasing in sigma for every h' (the running max of a
 function on a grid, interpolated linearly), so max_{h'} S is non-decreasing in sigma: more

@@ -144,6 +144,7 @@ def make_strategy(
     init_data: InitialisationData | None = None,
     descent_time_s: Callable[[float], float] | None = None,
     time_price_per_s: float | None = None,
+    lawnmower_extra_time_s: Callable[[float], float] | None = None,
     price_scale: float = 1.0,
     linear_epsilon_m: float = 0.25,
     **rule_kwargs,
@@ -151,8 +152,11 @@ def make_strategy(
     """Build a strategy by name ("lawnmower", "adaptive", "non-adaptive", "linear").
 
     All but "lawnmower" need levels, init_data and descent_time_s.  The price of time is
-    time_price_per_s when given, else price_scale * planner.decision.field_time_price on the
-    init data (mean mIoU gain of the next level below h_max per second of its descent).
+    time_price_per_s when given; else, with lawnmower_extra_time_s(h) (the extra mission time per
+    h_max region of flying the whole field at h instead of h_max), price_scale times the slope of
+    the lawnmower curve on the init data: mean region mIoU gain of the lowest level over h_max
+    divided by lawnmower_extra_time_s(h_min); else price_scale * planner.decision.field_time_price
+    of the next level below h_max per second of its descent.
     rule_kwargs go to GPDecisionRule (min_gain, max_points, random_state, ...).
     """
     key = name.strip().lower().replace("_", "-") if isinstance(name, str) else name
@@ -170,10 +174,18 @@ def make_strategy(
     if time_price_per_s is None:
         if not (price_scale >= 0):
             raise ValueError(f"price_scale must be >= 0, got {price_scale!r}")
-        next_index = len(levels) - 2
-        time_price_per_s = price_scale * field_time_price(
-            init_data.miou_at(len(levels) - 1), init_data.miou_at(next_index), times[levels.altitudes_m[next_index]]
-        )
+        top = len(levels) - 1
+        if lawnmower_extra_time_s is not None:
+            # the slope of the lawnmower curve: mIoU per second of flying the whole field at the
+            # lowest level instead of h_max, per region
+            time_price_per_s = price_scale * field_time_price(
+                init_data.miou_at(top), init_data.miou_at(0), float(lawnmower_extra_time_s(levels.h_min))
+            )
+        else:
+            next_index = len(levels) - 2
+            time_price_per_s = price_scale * field_time_price(
+                init_data.miou_at(top), init_data.miou_at(next_index), times[levels.altitudes_m[next_index]]
+            )
     if key == "linear":
         return LinearStrategy.fit(init_data, times, time_price_per_s, linear_epsilon_m)
     rule = GPDecisionRule(

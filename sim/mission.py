@@ -154,6 +154,15 @@ def descent_time_s(camera: CameraModel, limits: TrajectoryLimits, h_max: float, 
     return via - direct + len(sub) * per_image_compute_s
 
 
+def lawnmower_time_s(camera: CameraModel, limits: TrajectoryLimits, width_m: float, height_m: float,
+                     altitude_m: float, per_image_compute_s: float) -> float:
+    """Mission time of a whole-field lawnmower at altitude_m from its first waypoint: Ruckig legs + compute."""
+    plan = field_lawnmower(camera, width_m, height_m, altitude_m)
+    points = [(w.x, w.y, w.z) for w in plan]
+    legs = sum(Leg(a, b, 0.0, 0.0, limits).duration_s for a, b in zip(points, points[1:]))
+    return legs + len(plan) * per_image_compute_s
+
+
 @dataclass
 class _PendingDescent:
     parent_image: int
@@ -206,14 +215,27 @@ class Mission:
         t0 = time.perf_counter()
         data, cached = initialisation_data(init_field, self.levels, segmenter, cfg.renderer, cfg.cache_dir)
         per_image = cfg.compute_time_s if cfg.compute_time_s is not None else NOMINAL_COMPUTE_S
+        h_max = self.levels.h_max
+        n_regions = len(data.regions)
+
+        def lawnmower_extra_time_s(h: float) -> float:
+            """Extra time per h_max region of covering the init field at h instead of h_max."""
+            lm = [lawnmower_time_s(cfg.camera, cfg.limits, init_field.width_m, init_field.height_m, a, per_image)
+                  for a in (h, h_max)]
+            return (lm[0] - lm[1]) / n_regions
+
         strategy = make_strategy(
             cfg.strategy, levels=self.levels, init_data=data,
-            descent_time_s=lambda h: descent_time_s(cfg.camera, cfg.limits, self.levels.h_max, h, per_image),
+            descent_time_s=lambda h: descent_time_s(cfg.camera, cfg.limits, h_max, h, per_image),
+            lawnmower_extra_time_s=lawnmower_extra_time_s,
             random_state=cfg.seed,
         )
         info = {"field": init_field.name, "spec": cfg.init_field, "from_cache": cached,
                 "regions": len(data.regions), "images": data.meta.get("images"),
                 "o_rows": int(len(data.o_rows())), "i_rows": int(len(data.i_rows())),
+                "time_price_per_s": getattr(getattr(strategy, "rule", None), "time_price_per_s", None),
+                "mean_miou_per_level": {f"{g:g}": float(np.nanmean(data.miou_at(k)))
+                                        for k, g in enumerate(self.levels.gsd_cm)},
                 "wall_s": round(time.perf_counter() - t0, 3)}
         return strategy, info
 

@@ -180,3 +180,16 @@ def test_linear_strategy(init_data):
     assert lin.observe_descent(0.3, 0.2, LEVELS.h_max, LEVELS.h_min) is False
     with pytest.raises(ValueError):
         lin.decide(0.5, 99.0)
+
+
+def test_lawnmower_slope_price_of_time(init_data):
+    """With lawnmower times, lambda is the lawnmower curve's slope: mean gain of h_min over h_max per extra second."""
+    extra = {LEVELS.h_min: 40.0}
+    s = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time,
+                      lawnmower_extra_time_s=lambda h: extra[h])
+    gain = np.mean(init_data.miou_at(0) - init_data.miou_at(len(LEVELS) - 1))
+    assert s.rule.time_price_per_s == pytest.approx(max(0.0, gain) / 40.0)
+    dearer = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time,
+                           lawnmower_extra_time_s=lambda h: 10.0)  # a cheaper low lawnmower: time is dearer
+    n = [sum(r.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 51)) for r in (s, dearer)]
+    assert n[1] <= n[0]
