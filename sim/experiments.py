@@ -16,9 +16,11 @@ from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
 from sim.mission import DEFAULT_INIT_FIELD_SPEC
 
 
-def _runs(levels: tuple[float, ...]) -> list[tuple[str, list[str]]]:
+def _runs(levels: tuple[float, ...], price_scales: list[float]) -> list[tuple[str, list[str]]]:
     runs = [(f"lawnmower-{g:g}", ["--strategy", "lawnmower", "--gsd", f"{g:g}"]) for g in sorted(levels)]
-    runs += [(s, ["--strategy", s]) for s in ("non-adaptive", "linear", "adaptive")]
+    for scale in price_scales:
+        suffix = "" if scale == 1.0 else f"-price{scale:g}"
+        runs += [(s + suffix, ["--strategy", s, "--price-scale", f"{scale:g}"]) for s in ("non-adaptive", "linear", "adaptive")]
     return runs
 
 
@@ -44,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compute-time", default="measured")
     ap.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     ap.add_argument("--eval-region", default=None, help="X0,Y0,X1,Y1 (metres): also score this part of the field")
+    ap.add_argument("--price-scales", default="1", help="comma-separated --price-scale values for the adaptive strategies")
     ap.add_argument("--only", default="", help="comma-separated run names to fly (default: all)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
@@ -51,6 +54,10 @@ def main(argv: list[str] | None = None) -> int:
         levels = parse_gsd_levels(args.gsd_levels)
     except ValueError as exc:
         ap.error(f"--gsd-levels: {exc}")
+    try:
+        price_scales = [float(v) for v in args.price_scales.split(",")]
+    except ValueError:
+        ap.error(f"--price-scales: expected numbers separated by commas, got {args.price_scales!r}")
     from sim.run import main as run_main
 
     common = ["--init-field", args.init_field, "--gsd-levels", args.gsd_levels, "--compute-time", args.compute_time,
@@ -61,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         common += ["--eval-region", args.eval_region]
     only = {s.strip() for s in args.only.split(",") if s.strip()}
     rows = []
-    for name, extra in _runs(levels):
+    for name, extra in _runs(levels, price_scales):
         if only and name not in only:
             continue
         out = args.out / name

@@ -60,12 +60,15 @@ class MissionConfig:
     telemetry_rate_hz: float = 20.0
     cache_dir: Path | None = None
     eval_region_m: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1: also score this part
+    price_scale: float = 1.0  # multiplies the price of time derived from the init field
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGY_NAMES:
             raise ValueError(f"--strategy: unknown strategy {self.strategy!r}; expected one of {', '.join(STRATEGY_NAMES)}")
         if self.lawnmower_gsd_cm is not None and self.strategy != "lawnmower":
             raise ValueError("--gsd applies to --strategy lawnmower only (adaptive strategies start at the highest level)")
+        if not (math.isfinite(self.price_scale) and self.price_scale >= 0):
+            raise ValueError(f"--price-scale: expected a number >= 0, got {self.price_scale!r}")
         if self.eval_region_m is not None:
             x0, y0, x1, y1 = self.eval_region_m
             if not (x1 > x0 and y1 > y0):
@@ -227,7 +230,7 @@ class Mission:
         strategy = make_strategy(
             cfg.strategy, levels=self.levels, init_data=data,
             descent_time_s=lambda h: descent_time_s(cfg.camera, cfg.limits, h_max, h, per_image),
-            lawnmower_extra_time_s=lawnmower_extra_time_s,
+            lawnmower_extra_time_s=lawnmower_extra_time_s, price_scale=cfg.price_scale,
             random_state=cfg.seed,
         )
         info = {"field": init_field.name, "spec": cfg.init_field, "from_cache": cached,

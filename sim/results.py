@@ -32,6 +32,7 @@ def results_dict(result: MissionResult) -> dict:
         "seed": cfg.seed,
         "gsd_levels_cm": list(cfg.gsd_levels_cm),
         "lawnmower_gsd_cm": cfg.lawnmower_gsd_cm,
+        "price_scale": cfg.price_scale,
         "renderer": result.renderer,
         "compute_time": "measured" if cfg.compute_time_s is None else cfg.compute_time_s,
         "miou": result.scores["miou"],

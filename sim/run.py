@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--compute-time", type=parse_compute_time, default=None, metavar="measured|SECONDS",
                     help="hover time per segmentation / decision: the measured compute (default) or fixed seconds")
     ap.add_argument("--weights", type=Path, default=None, help="ERFNet weights (default: the shipped assets/erfnet_weights.pt)")
+    ap.add_argument("--price-scale", type=float, default=1.0,
+                    help="scale of the price of time (default 1: the slope of the init field's lawnmower curve); "
+                         "lower values descend more")
     ap.add_argument("--eval-region", type=parse_region, default=None, metavar="X0,Y0,X1,Y1",
                     help="also report the map's mIoU inside this rectangle (metres), e.g. a part held out from training")
     ap.add_argument("--out", type=Path, default=None, help="output folder for results.json, figures and telemetry")
@@ -83,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         config = MissionConfig(
             strategy=args.strategy, field=args.field, init_field=args.init_field, gsd_levels_cm=args.gsd_levels,
             lawnmower_gsd_cm=args.gsd, renderer=args.renderer, seed=args.seed, compute_time_s=args.compute_time,
-            weights=args.weights, eval_region_m=args.eval_region,
+            weights=args.weights, eval_region_m=args.eval_region, price_scale=args.price_scale,
         )
         mission = Mission(config, progress=None, log=lambda m: print(m, file=sys.stderr))
     except (ValueError, FileNotFoundError) as exc:
