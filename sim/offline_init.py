@@ -38,7 +38,7 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def cache_key(field: Field, weights_id: str, camera: CameraModel, levels: AltitudeLevels) -> str:
+def cache_key(field: Field, weights_id: str, camera: CameraModel, levels: AltitudeLevels, renderer: str) -> str:
     """Hash of everything the initialisation data depends on."""
     payload = {
         "version": CACHE_VERSION,
@@ -48,6 +48,7 @@ def cache_key(field: Field, weights_id: str, camera: CameraModel, levels: Altitu
         "weights": weights_id,
         "camera": asdict(camera),
         "levels_cm": list(levels.gsd_cm),
+        "renderer": renderer,
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
 
@@ -93,16 +94,17 @@ def initialisation_data(
     """(data, from_cache): the O and I sets of `field`, computed once and cached on disk."""
     check_has_ground_truth(field, "init field")
     weights_id = file_sha256(segmenter.weights_path) if segmenter.weights_path else "in-memory"
-    key = cache_key(field, weights_id, levels.camera, levels)
-    cache_file = Path(cache_dir or default_cache_dir()) / "init" / f"{field.name}-{key}.json"
-    if cache_file.is_file():
-        try:
-            return InitialisationData.load(cache_file), True
-        except ValueError:
-            cache_file.unlink()  # stale or corrupt cache entry: recompute
     camera = levels.camera
     plan = field_lawnmower(camera, field.width_m, field.height_m, levels.h_max)
-    with World(field, renderer=renderer, cache_dir=cache_dir) as world:
+    world = World(field, renderer=renderer, cache_dir=cache_dir)
+    key = cache_key(field, weights_id, camera, levels, world.renderer)
+    cache_file = Path(cache_dir or default_cache_dir()) / "init" / f"{field.name}-{key}.json"
+    with world:
+        if cache_file.is_file():
+            try:
+                return InitialisationData.load(cache_file), True
+            except ValueError:
+                cache_file.unlink()  # stale or corrupt cache entry: recompute
         observer = RegionObserver(world, segmenter, camera, [footprint_rect(camera, w) for w in plan])
         data = initialise(levels, field.width_m, field.height_m, observer,
                           meta={"init_field": field.name, "weights_sha256": weights_id, "images": 0},
