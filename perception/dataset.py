@@ -29,8 +29,10 @@ from typing import Callable, Iterator, Sequence
 import cv2
 import numpy as np
 
+from planner.coverage import Rect
 from sim.camera import CameraModel, CameraPose
 from sim.field import IGNORE, Field
+from sim.region import ground_mask
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 POTATO_NORTH = REPO_ROOT.parent / "shared" / "fields" / "potato-north"
@@ -123,15 +125,6 @@ def max_gsd_for_region(camera: CameraModel, region: Region, overhang: float = 1.
     return overhang * short_region / short_px
 
 
-def region_mask(field: Field, image_to_field: np.ndarray, width: int, height: int, region: Region) -> np.ndarray:
-    """Boolean H x W: True where the image pixel centre's ground point lies inside `region`."""
-    to_world = field.pixel_to_world_matrix() @ np.asarray(image_to_field, dtype=np.float64)
-    u = np.arange(width, dtype=np.float64) + 0.5
-    v = np.arange(height, dtype=np.float64) + 0.5
-    x = to_world[0, 0] * u[None, :] + to_world[0, 1] * v[:, None] + to_world[0, 2]
-    y = to_world[1, 0] * u[None, :] + to_world[1, 1] * v[:, None] + to_world[1, 2]
-    return (x >= region.x0) & (x <= region.x1) & (y >= region.y0) & (y <= region.y1)
-
 
 def procedural_source(seed: int, size_m: tuple[float, float] = PROCEDURAL_SIZE_M, gsd_m: float = 0.005) -> Source:
     def load() -> Field:
@@ -185,7 +178,8 @@ def render_samples(
         pose = sample_pose(rng, camera, region, float(gsd))
         cap = world.capture(camera, pose)
         labels = cap.labels.copy()
-        inside = region_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0], region)
+        inside = ground_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0],
+                             Rect(region.x0, region.y0, region.x1, region.y1))
         labels[~inside] = IGNORE
         yield pose, float(cap.gsd_m), cap.rgb, labels
 

@@ -16,11 +16,12 @@ from perception.dataset import (
     load_pair,
     max_gsd_for_region,
     read_manifest,
-    region_mask,
     sample_pose,
 )
+from planner.coverage import Rect
 from sim.camera import CameraModel, CameraPose, image_to_ground
 from sim.field import IGNORE, Field
+from sim.region import ground_mask
 
 
 def test_sample_pose_footprint_inside_region():
@@ -44,13 +45,13 @@ def test_sample_pose_falls_back_when_region_too_small():
     assert max_gsd_for_region(cam, region) == pytest.approx(1.25 * 7.0 / 360)
 
 
-def test_region_mask_matches_projection():
+def test_ground_mask_matches_projection():
     field = Field("f", np.zeros((200, 300, 3), np.uint8), np.zeros((200, 300), np.uint8), 0.01)
     cam = CameraModel(image_width_px=40, image_height_px=30)
     pose = CameraPose(1.5, 1.0, 1.0, yaw=0.3)
     h = field.world_to_pixel_matrix() @ image_to_ground(cam, pose)
     region = Region(1.5, 3.0, 0.0, 2.0)  # east half of the footprint
-    mask = region_mask(field, h, 40, 30, region)
+    mask = ground_mask(field, h, 40, 30, Rect(region.x0, region.y0, region.x1, region.y1))
     g = image_to_ground(cam, pose)
     for (r, c) in [(0, 0), (15, 20), (29, 39), (5, 33)]:
         x, y, _ = g @ np.array([c + 0.5, r + 0.5, 1.0])
