@@ -7,7 +7,6 @@ and twice at every capture.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import cv2
@@ -17,7 +16,7 @@ import pybullet as p
 from perception.field_map import FieldMap
 from sim.capture import Capture
 from sim.field import Field
-from sim.video import VideoWriter, colourise
+from sim.video import VideoWriter, colourise, label_thumbnail
 
 PANEL_W, PANEL_H = 640, 360
 FRAME_SIZE = (2 * PANEL_W, 2 * PANEL_H)
@@ -92,10 +91,8 @@ class MissionVideo:
     def _map_panel(self) -> np.ndarray:
         if self._map is None or self._field is None:
             return np.zeros((PANEL_H, PANEL_W, 3), np.uint8)
-        labels = self._map.labels
-        step = max(1, int(math.ceil(max(labels.shape[1] / PANEL_W, labels.shape[0] / PANEL_H))))
-        thumb = labels[step // 2::step, step // 2::step]
-        image = colourise(np.where(thumb > 2, 255, thumb).astype(np.uint8))
+        thumb, step = label_thumbnail(self._map.labels, PANEL_W, PANEL_H)
+        image = colourise(thumb)
         u, v = self._field.world_to_pixel(self._uav[0], self._uav[1])
         cell = self._map.cell_px * step
         cv2.circle(image, (int(u / cell), int(v / cell)), 5, (255, 255, 0), -1, cv2.LINE_AA)

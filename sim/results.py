@@ -10,6 +10,7 @@ import numpy as np
 from sim.atomic import write_json_atomic
 from sim.mission import MissionResult, images_per_gsd
 from sim.plots import plot_map, plot_trajectory
+from sim.video import label_thumbnail
 
 RESULTS_FILE = "results.json"
 
@@ -70,16 +71,11 @@ def write_outputs(result: MissionResult, out_dir: str | Path) -> Path:
     gsd = np.array([r.gsd_cm for r in result.images])
     plot_trajectory(out / "trajectory.png", positions, caps, gsd, (result.field.width_m, result.field.height_m), title)
     fmap = result.field_map
-    plot_map(out / "map.png", _display(fmap.labels), _display(fmap.ground_truth(result.field.labels)), title)
+    shown = [label_thumbnail(labels, 1600, 1600)[0] for labels in (fmap.labels, fmap.ground_truth(result.field.labels))]
+    plot_map(out / "map.png", *shown, title)
     flight.telemetry.save_npz(out / "telemetry.npz")
     flight.telemetry.save_csv(out / "telemetry.csv")
     path = out / RESULTS_FILE
     write_json_atomic(path, results_dict(result))
     return path
 
-
-def _display(labels: np.ndarray, max_px: int = 1600) -> np.ndarray:
-    """Nearest-neighbour thumbnail of a label raster for the figure (unobserved shown grey)."""
-    step = max(1, int(np.ceil(max(labels.shape) / max_px)))
-    thumb = labels[step // 2::step, step // 2::step]
-    return np.where(thumb > 2, 255, thumb).astype(np.uint8)
