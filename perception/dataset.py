@@ -38,6 +38,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 POTATO_NORTH = REPO_ROOT.parent / "shared" / "fields" / "potato-north"
 TRAIN_SEEDS = (101, 102, 103)
 VAL_SEEDS = (201,)
+# Calibration (perception.calibrate) needs a field that is neither trained on nor evaluated on.
+CALIB_SEEDS = (301,)
 PROCEDURAL_SIZE_M = (30.0, 20.0)
 GSD_RANGE_M = (0.008, 0.035)
 # Validation renders are taken exactly at these GSDs (m/px); bins are reported by their centre.
@@ -159,11 +161,17 @@ def folder_source(path: Path, part: str) -> Source:
 
 
 def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> list[Source]:
-    """Training ('train') or validation ('val') sources; real fields default to potato-north when present."""
-    if split not in ("train", "val"):
-        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
-    seeds = TRAIN_SEEDS if split == "train" else VAL_SEEDS
+    """Training ('train'), validation ('val') or calibration ('calib') sources.
+
+    Real fields default to potato-north when present; 'calib' is procedural only, since the real
+    field's only held-out part is its validation region.
+    """
+    if split not in ("train", "val", "calib"):
+        raise ValueError(f"split must be 'train', 'val' or 'calib', got {split!r}")
+    seeds = {"train": TRAIN_SEEDS, "val": VAL_SEEDS, "calib": CALIB_SEEDS}[split]
     sources = [procedural_source(s) for s in seeds]
+    if split == "calib":
+        return sources
     reals = list(real_fields) if real_fields is not None else ([POTATO_NORTH] if POTATO_NORTH.is_dir() else [])
     for path in reals:
         sources.append(folder_source(Path(path), "train" if split == "train" else "holdout"))
@@ -327,7 +335,8 @@ def load_pair(data_dir: str | Path, record: dict) -> tuple[np.ndarray, np.ndarra
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Render ERFNet training / validation pairs.")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--split", choices=("train", "val"), default="train")
+    p.add_argument("--split", choices=("train", "val", "calib"), default="train",
+                   help="train: the training fields; val: held-out fields at fixed GSDs; calib: a third procedural field at fixed GSDs")
     p.add_argument("--per-field", type=int, default=1200, help="renders per field")
     p.add_argument("--real", type=Path, action="append", default=None, help="real field folder(s) (default: potato-north when present)")
     p.add_argument("--no-real", action="store_true", help="procedural fields only")
@@ -340,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out,
         sources,
         args.per_field,
-        gsds=VAL_GSDS_M if args.split == "val" else None,
+        gsds=VAL_GSDS_M if args.split in ("val", "calib") else None,
         seed=args.seed,
         renderer=args.renderer,
         time_budget_s=None if args.time_budget_min is None else 60.0 * args.time_budget_min,

@@ -33,9 +33,9 @@ from perception.dataset import SUMMARY, load_pair, read_manifest
 from perception.erfnet import ERFNet, count_parameters
 from perception.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
-from perception.weights import DEFAULT_WEIGHTS, save_weights
+from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
 from sim.atomic import atomic_path
-from sim.field import IGNORE
+from sim.field import IGNORE, WEED
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,16 +84,30 @@ def label_counts(data_dir: Path, records: list[dict]) -> np.ndarray:
 # ---------------------------------------------------------------- augmentation (numpy / cv2)
 
 
-def random_crop(rgb: np.ndarray, labels: np.ndarray, size: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A size x size crop (padded with IGNORE labels when the image is smaller)."""
+def random_crop(
+    rgb: np.ndarray, labels: np.ndarray, size: int, rng: np.random.Generator, focus_class: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A size x size crop (padded with IGNORE labels when the image is smaller).
+
+    With focus_class, the crop is placed so that it contains a random pixel of that class (when
+    the image has one): rare small objects (weeds) are then seen far more often than uniform
+    crops would show them, without reweighting their loss further.
+    """
     h, w = labels.shape
     if h < size or w < size:
         ph, pw = max(0, size - h), max(0, size - w)
         rgb = cv2.copyMakeBorder(rgb, 0, ph, 0, pw, cv2.BORDER_REFLECT)
         labels = cv2.copyMakeBorder(labels, 0, ph, 0, pw, cv2.BORDER_CONSTANT, value=IGNORE)
         h, w = labels.shape
-    y = int(rng.integers(0, h - size + 1))
-    x = int(rng.integers(0, w - size + 1))
+    y_lo, y_hi, x_lo, x_hi = 0, h - size, 0, w - size
+    if focus_class is not None:
+        hits = np.flatnonzero(labels.ravel() == focus_class)
+        if len(hits):
+            py, px = divmod(int(hits[int(rng.integers(0, len(hits)))]), w)
+            y_lo, y_hi = max(0, py - size + 1), min(h - size, py)
+            x_lo, x_hi = max(0, px - size + 1), min(w - size, px)
+    y = int(rng.integers(y_lo, y_hi + 1))
+    x = int(rng.integers(x_lo, x_hi + 1))
     return rgb[y : y + size, x : x + size], labels[y : y + size, x : x + size]
 
 
@@ -128,8 +142,11 @@ def augment(rgb: np.ndarray, labels: np.ndarray, rng: np.random.Generator) -> tu
 class CropDataset(Dataset):
     """One random augmented crop per manifest record per epoch."""
 
-    def __init__(self, data_dir: Path, records: list[dict], crop: int, mean, std, seed: int = 0) -> None:
+    def __init__(
+        self, data_dir: Path, records: list[dict], crop: int, mean, std, seed: int = 0, weed_focus: float = 0.0
+    ) -> None:
         self.data_dir = data_dir
+        self.weed_focus = weed_focus
         self.records = records
         self.crop = crop
         self.mean = np.asarray(mean, dtype=np.float32)
@@ -143,7 +160,8 @@ class CropDataset(Dataset):
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         rng = np.random.default_rng((self.seed, self.epoch, i))
         rgb, labels = load_pair(self.data_dir, self.records[i])
-        rgb, labels = random_crop(rgb, labels, self.crop, rng)
+        focus = WEED if rng.random() < self.weed_focus else None
+        rgb, labels = random_crop(rgb, labels, self.crop, rng, focus_class=focus)
         rgb, labels = augment(rgb, labels, rng)
         x = (rgb.astype(np.float32) / 255.0 - self.mean) / self.std
         return torch.from_numpy(x.transpose(2, 0, 1).copy()), torch.from_numpy(labels.astype(np.int64))
@@ -193,6 +211,16 @@ def load_checkpoint(path: Path) -> dict:
         raise ValueError(f"checkpoint {path} is corrupt: {exc}") from exc
 
 
+def _stage_summary(meta: dict, path: Path) -> dict:
+    """What an earlier training stage contributed, for the lineage of weights trained on top of it."""
+    return {
+        "weights": path.name, "steps": int(meta.get("steps", 0)), "epochs": meta.get("epochs"),
+        "train_wall_s": float(meta.get("train_wall_s", 0.0)), "lr": meta.get("lr"),
+        "class_weights": meta.get("class_weights"), "weed_focus": meta.get("weed_focus", 0.0),
+        "training_pairs": meta.get("training_pairs"),
+    }
+
+
 def poly_lr(base: float, progress: float, power: float = 0.9, floor: float = 0.01) -> float:
     """Polynomial decay from base to floor * base as progress goes 0 -> 1."""
     progress = min(max(progress, 0.0), 1.0)
@@ -217,6 +245,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--val-every", type=int, default=600, help="steps (0: only at the end)")
     p.add_argument("--time-budget-min", type=float, default=None, help="stop cleanly after this many minutes")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--init-weights", type=Path, default=None,
+                   help="start from these weights (fresh optimiser and schedule); the metadata keeps their lineage")
+    p.add_argument("--class-weight-power", type=float, default=1.0,
+                   help="raise the ENet class weights to this power (0: unweighted cross-entropy)")
+    p.add_argument("--weed-focus", type=float, default=0.0,
+                   help="fraction of crops placed on a weed pixel (0-1)")
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--workers", type=int, default=1, help="data loader processes")
@@ -228,6 +262,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.crop % 8:
         p.error("--crop must be a multiple of 8")
+    if not (0.0 <= args.weed_focus <= 1.0):
+        p.error("--weed-focus must be in [0, 1]")
+    if not (0.0 <= args.class_weight_power <= 2.0):
+        p.error("--class-weight-power must be in [0, 2]")
+    if args.resume and args.init_weights is not None:
+        p.error("--resume and --init-weights exclude each other (resume continues a checkpoint)")
     if not (args.lr > 0):
         p.error("--lr must be > 0")
     return args
@@ -242,7 +282,13 @@ def train(args: argparse.Namespace) -> dict:
     records = read_manifest(args.data)
     val_records = read_manifest(args.val) if args.val is not None else []
 
-    model = ERFNet().to(memory_format=torch.channels_last)
+    model = ERFNet()
+    lineage: list[dict] = []
+    if args.init_weights is not None:
+        init_model, init_meta = load_weights(args.init_weights)
+        model.load_state_dict(init_model.state_dict())
+        lineage = list(init_meta.get("lineage", [])) + [_stage_summary(init_meta, args.init_weights)]
+    model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     if args.resume:
         ckpt = load_checkpoint(args.checkpoint)
@@ -251,19 +297,21 @@ def train(args: argparse.Namespace) -> dict:
         step, epoch, prior_s = int(ckpt["step"]), int(ckpt["epoch"]), float(ckpt["elapsed_s"])
         norm, class_w = ckpt["normalisation"], torch.tensor(ckpt["class_weights"], dtype=torch.float32)
         history = list(ckpt["history"])
+        lineage = list(ckpt.get("lineage", []))
         budget_s = float(ckpt["budget_s"]) if args.time_budget_min is None else prior_s + 60.0 * args.time_budget_min
         start_batch = int(ckpt.get("batch_in_epoch", 0))
     else:
         step, epoch, prior_s, start_batch = 0, 0, 0.0, 0
-        norm = measure_normalisation(args.data, records, seed=args.seed)
+        # weights trained further keep the input normalisation they were trained with
+        norm = init_meta["input_normalisation"] if args.init_weights is not None else measure_normalisation(args.data, records, seed=args.seed)
         counts = label_counts(args.data, records)
-        class_w = torch.tensor(enet_class_weights(counts), dtype=torch.float32)
+        class_w = torch.tensor(enet_class_weights(counts) ** args.class_weight_power, dtype=torch.float32)
         history = []
         budget_s = math.inf if args.time_budget_min is None else 60.0 * args.time_budget_min
     print(f"train: {len(records)} pairs, val {len(val_records)}, precision {precision}, threads {threads}, "
           f"class weights {[round(float(v), 3) for v in class_w]}, norm {norm}", file=sys.stderr)
 
-    ds = CropDataset(args.data, records, args.crop, norm["mean"], norm["std"], seed=args.seed)
+    ds = CropDataset(args.data, records, args.crop, norm["mean"], norm["std"], seed=args.seed, weed_focus=args.weed_focus)
     steps_per_epoch = len(ds) // args.batch_size
     if steps_per_epoch < 1:
         raise ValueError(f"--batch-size {args.batch_size} is larger than the dataset ({len(ds)} pairs)")
@@ -275,6 +323,7 @@ def train(args: argparse.Namespace) -> dict:
             "model": model.state_dict(), "optimizer": opt.state_dict(), "step": step, "epoch": epoch,
             "batch_in_epoch": batch_in_epoch, "elapsed_s": prior_s + time.perf_counter() - started,
             "budget_s": budget_s, "normalisation": norm, "class_weights": class_w.tolist(), "history": history,
+            "lineage": lineage,
         }
 
     def elapsed() -> float:
@@ -347,6 +396,11 @@ def train(args: argparse.Namespace) -> dict:
         "lr": args.lr,
         "precision": precision,
         "class_weights": [float(v) for v in class_w],
+        "class_weight_power": args.class_weight_power,
+        "weed_focus": args.weed_focus,
+        "lineage": lineage,
+        "steps_total": step + sum(int(st["steps"]) for st in lineage),
+        "train_wall_s_total": round(elapsed() + sum(float(st["train_wall_s"]) for st in lineage), 1),
         "train_wall_s": round(elapsed(), 1),
         "final_loss": last_loss,
         "val_miou_per_gsd_bin": {name: {b: s["miou"] for b, s in bins.items()} for name, bins in final.items()},

@@ -135,3 +135,46 @@ def test_training_smoke_run_writes_loadable_weights(tmp_path):
     net, meta = load_weights(out)
     assert meta["steps"] == 2 and meta["training_pairs"] == 4 and meta["training_fields"] == ["tiny"]
     assert meta["parameter_count"] == sum(p.numel() for p in net.parameters())
+
+
+def test_focused_crop_contains_the_focus_class():
+    from perception.train import random_crop
+
+    labels = np.zeros((100, 120), np.uint8)
+    labels[93, 7] = 2  # one weed pixel near a corner
+    rgb = np.zeros((100, 120, 3), np.uint8)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        _, lab = random_crop(rgb, labels, 32, rng, focus_class=2)
+        assert lab.shape == (32, 32) and (lab == 2).sum() == 1
+    # without the class in the image the crop is uniform, and still the right size
+    _, lab = random_crop(rgb, np.zeros_like(labels), 32, rng, focus_class=2)
+    assert lab.shape == (32, 32)
+
+
+def test_training_from_init_weights_keeps_lineage_and_normalisation(tmp_path):
+    pytest.importorskip("sim.world")
+    import torch
+
+    from perception.train import main
+    from perception.weights import load_metadata
+
+    field = _tiny_field()
+    cam = CameraModel(image_width_px=48, image_height_px=36)
+    data = tmp_path / "data"
+    generate_dataset(data, [Source("tiny", lambda: field)], 4, gsd_range=(0.01, 0.02), camera=cam, seed=0, progress=False)
+    common = ["--data", str(data), "--checkpoint", str(tmp_path / "ck.pt"), "--batch-size", "2",
+              "--crop", "32", "--workers", "0", "--threads", "1", "--epochs", "1", "--max-steps", "1"]
+    threads = torch.get_num_threads()
+    try:
+        assert main(common + ["--out", str(tmp_path / "a.pt")]) == 0
+        assert main(common + ["--out", str(tmp_path / "b.pt"), "--init-weights", str(tmp_path / "a.pt"),
+                              "--class-weight-power", "0.5", "--weed-focus", "0.5"]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    a, b = load_metadata(tmp_path / "a.pt"), load_metadata(tmp_path / "b.pt")
+    assert b["input_normalisation"] == a["input_normalisation"]
+    assert [st["weights"] for st in b["lineage"]] == ["a.pt"] and b["steps_total"] == a["steps"] + b["steps"]
+    assert b["class_weights"] == pytest.approx(np.sqrt(a["class_weights"]), rel=1e-5)
+    with pytest.raises(SystemExit):
+        main(common + ["--out", str(tmp_path / "c.pt"), "--init-weights", str(tmp_path / "a.pt"), "--resume"])
