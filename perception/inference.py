@@ -1,15 +1,20 @@
 """CPU inference: ERFNet weights -> H x W uint8 labels (0 soil, 1 crop, 2 weed) per RGB image.
 
-Speed on CPU comes from three things, all checked to keep the labels of the fp32 network
+Speed on CPU comes from these, all checked to keep the labels of the fp32 network
 (>= 99 % of pixels, see tests/test_erfnet.py):
 - bf16 where the CPU has native bf16 matrix units (AMX-BF16 / AVX512-BF16 via oneDNN); the
   network is cast to bf16 as a whole, which is faster than autocast because no per-op casts remain;
 - TorchScript trace + freeze per input shape (folds BatchNorm into the convolutions, fuses ReLUs);
-- channels_last memory format.
+- oneDNN Graph fusion of the traced graph (convolution + bias + ReLU + add chains run as fused
+  oneDNN kernels): about 40 instead of 62 ms per image in bf16 here, 134 instead of 176 ms in
+  fp32. TorchScript's switch is process-wide, so it is on only around this Segmenter's own calls;
+- channels_last memory format;
+- subnormal floats flushed to zero (perception.weights also zeroes subnormal weights).
 Input normalisation comes from the weights metadata, never from here.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import statistics
@@ -28,6 +33,13 @@ from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weig
 
 PRECISIONS = ("auto", "bf16", "fp32")
 
+# Subnormal floats flushed to zero (FTZ/DAZ) for this process. Trained weights leave some
+# activations subnormal, which the CPU computes in microcode (fp32 inference took 0.30 s per image
+# here instead of 0.12 s). The flag is per thread and inherited by threads when they start, so it
+# is set on import, before PyTorch's thread pool exists; a process that ran parallel PyTorch work
+# before importing this module keeps subnormals in its older worker threads (slower, same labels).
+torch.set_flush_denormal(True)
+
 
 def cpu_supports_bf16() -> bool:
     """True when oneDNN reports native bf16 support on this CPU (AVX512-BF16 or AMX-BF16)."""
@@ -44,6 +56,25 @@ def resolve_precision(precision: str) -> str:
     if precision == "auto":
         return "bf16" if cpu_supports_bf16() else "fp32"
     return precision
+
+
+def onednn_fusion_available() -> bool:
+    """True where this PyTorch has TorchScript's oneDNN Graph fuser."""
+    return hasattr(torch.jit, "enable_onednn_fusion") and torch.backends.mkldnn.is_available()
+
+
+@contextlib.contextmanager
+def onednn_fusion(enabled: bool):
+    """TorchScript's oneDNN Graph fuser on or off for the duration (it is a process-wide switch)."""
+    if not onednn_fusion_available():
+        yield
+        return
+    before = torch.jit.onednn_fusion_enabled()
+    torch.jit.enable_onednn_fusion(enabled)
+    try:
+        yield
+    finally:
+        torch.jit.enable_onednn_fusion(before)
 
 
 def normalise_batch(images: np.ndarray, mean: Sequence[float], std: Sequence[float]) -> torch.Tensor:
@@ -91,6 +122,7 @@ class Segmenter:
         threads: int | None = None,
         precision: str = "auto",
         jit: bool = True,
+        onednn_fusion: bool = True,
     ) -> None:
         if model is not None and weights is not None:
             raise ValueError("give either weights (a file) or model (in memory), not both")
@@ -110,6 +142,7 @@ class Segmenter:
         torch.set_num_threads(self.threads)
         self.precision = resolve_precision(precision)
         self.jit = bool(jit)
+        self.onednn_fusion = self.jit and bool(onednn_fusion) and onednn_fusion_available()
         self.num_classes = int(model.num_classes)
         core = _Core(copy.deepcopy(model)).eval()
         core = core.to(memory_format=torch.channels_last)
@@ -138,7 +171,7 @@ class Segmenter:
             mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
         x = x.to(self._dtype)
-        with torch.inference_mode():
+        with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
             out = self._module_for(x)(x)
         return out[:, :, :h, :w].float()
 

@@ -26,6 +26,22 @@ FORMAT = "erfnet-state-dict-v1"
 DEFAULT_NORMALISATION: dict[str, list[float]] = {"mean": [0.5, 0.5, 0.5], "std": [0.25, 0.25, 0.25]}
 
 
+def flush_subnormals(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Float tensors with subnormal values (|x| < 1.18e-38, numerically zero) set to exactly zero.
+
+    Weight decay drives the weights of unused channels towards zero until they become subnormal;
+    the CPU handles those in microcode, which made fp32 inference some 13 times slower here
+    (1.6 s instead of 0.12 s per image with 15 % of the weights subnormal).
+    """
+    out = {}
+    for name, value in state.items():
+        if value.is_floating_point():
+            tiny = torch.finfo(value.dtype).tiny
+            value = torch.where(value.abs() < tiny, torch.zeros_like(value), value)
+        out[name] = value
+    return out
+
+
 def metadata_path(weights_path: str | Path) -> Path:
     """The metadata JSON that belongs to a weights file: same folder and stem, suffix .json."""
     return Path(weights_path).with_suffix(".json")
@@ -54,7 +70,7 @@ def save_weights(model: ERFNet, path: str | Path, metadata: dict[str, Any]) -> P
     meta["format"] = FORMAT
     meta["num_classes"] = int(model.num_classes)
     meta["parameter_count"] = count_parameters(model)
-    state = {k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
+    state = flush_subnormals({k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()})
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
     with atomic_path(metadata_path(path)) as tmp:
@@ -115,6 +131,6 @@ def load_weights(path: str | Path | None = None) -> tuple[ERFNet, dict[str, Any]
     num_classes = int(meta.get("num_classes", NUM_CLASSES))
     model = ERFNet(num_classes=num_classes)
     check_state_dict(state, model, f"ERFNet weights file {path}")
-    model.load_state_dict(state)
+    model.load_state_dict(flush_subnormals(state))
     model.eval()
     return model, meta

@@ -73,7 +73,9 @@ def test_jit_and_eager_agree():
     torch.manual_seed(1)
     net = ERFNet().eval()
     img = np.random.default_rng(1).integers(0, 256, (16, 24, 3), dtype=np.uint8)
-    a = Segmenter(model=net, precision="fp32", jit=True).segment(img)
+    jit = Segmenter(model=net, precision="fp32", jit=True)
+    for _ in range(3):  # the profiling executor optimises (and fuses, oneDNN) from the 2nd-3rd run
+        a = jit.segment(img)
     b = Segmenter(model=net, precision="fp32", jit=False).segment(img)
     assert (a == b).mean() >= 0.999
 
@@ -93,7 +95,9 @@ def test_bf16_matches_fp32_on_99_percent_of_pixels(jit):
         img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
     else:
         img = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
-    a, b = bf16.segment(img), fp32.segment(img)
+    for _ in range(3 if jit else 1):  # TorchScript's profiling executor fuses (oneDNN) from the 2nd-3rd run
+        a = bf16.segment(img)
+    b = fp32.segment(img)
     assert (a == b).mean() >= 0.99
 
 

@@ -84,3 +84,15 @@ def test_shipped_weights_load_and_are_small():
     assert DEFAULT_WEIGHTS.stat().st_size <= 10 * 1024 * 1024
     for key in ("training_fields", "training_pairs", "epochs", "input_normalisation", "val_miou_per_gsd_bin", "parameter_count"):
         assert key in meta, key
+
+
+def test_subnormal_weights_are_flushed_to_zero():
+    import torch
+
+    from perception.weights import flush_subnormals
+
+    tiny = torch.finfo(torch.float32).tiny
+    state = {"w": torch.tensor([1e-40, -3e-39, tiny, 0.5]), "n": torch.tensor([3], dtype=torch.int64)}
+    out = flush_subnormals(state)
+    assert out["w"].tolist() == [0.0, 0.0, tiny, 0.5]
+    assert out["n"].tolist() == [3]
