@@ -122,8 +122,12 @@ def collect_logits(
     return ({k: torch.cat(v) for k, v in logits.items()}, {k: torch.cat(v) for k, v in labels.items()})
 
 
-def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2) -> dict:
-    """Fit the offsets on data_dir's renders, write calibrated weights to `out`; returns the record."""
+def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir: Path | None = None) -> dict:
+    """Fit the offsets on data_dir's renders, write calibrated weights to `out`; returns the record.
+
+    The metadata's validation scores describe the network before calibration; they move to
+    `*_uncalibrated` keys, and with `val_dir` the calibrated network is scored afresh on those renders.
+    """
     model, meta = load_weights(weights)
     if meta.get("logit_bias") is not None:
         raise ValueError(f"{weights} is already calibrated (metadata logit_bias {meta['logit_bias']['values']}); calibrate the uncalibrated weights")
@@ -152,7 +156,19 @@ def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2) -> dict
     }
     meta = dict(meta)
     meta["logit_bias"] = record
-    save_weights(fold_logit_bias(model, bias), out, meta)
+    fold_logit_bias(model, bias)
+    for key in ("val_miou_per_gsd_bin", "val_scores"):
+        if key in meta:
+            meta[f"{key}_uncalibrated"] = meta.pop(key)
+    if val_dir is not None:
+        from perception.inference import resolve_precision
+        from perception.train import validate
+
+        scores = validate(model, meta["input_normalisation"], val_dir, read_manifest(val_dir), resolve_precision("auto"))
+        meta["val_scores"] = scores
+        meta["val_miou_per_gsd_bin"] = {name: {b: s["miou"] for b, s in bins.items()} for name, bins in scores.items()}
+        record["val_miou_per_gsd_bin"] = meta["val_miou_per_gsd_bin"]
+    save_weights(model, out, meta)
     return record
 
 
@@ -162,11 +178,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, required=True, help="calibration renders (python -m perception.dataset --split calib)")
     p.add_argument("--out", type=Path, required=True, help="calibrated weights to write (metadata beside)")
     p.add_argument("--stride", type=int, default=2, help="use every N-th pixel on each axis")
+    p.add_argument("--val", type=Path, default=None, help="validation renders to score the calibrated weights on (metadata)")
     args = p.parse_args(argv)
     if args.stride < 1:
         p.error("--stride must be >= 1")
     try:
-        record = calibrate(args.weights, args.data, args.out, args.stride)
+        record = calibrate(args.weights, args.data, args.out, args.stride, args.val)
     except (FileNotFoundError, ValueError) as exc:
         print(f"perception.calibrate: {exc}", file=sys.stderr)
         return 2
