@@ -1,7 +1,12 @@
 """`python -m perception.train`: train ERFNet on rendered pairs (see perception.dataset).
 
 - Loss: cross-entropy with class weights from the training label frequencies (ENet's
-  w_c = 1 / ln(1.02 + p_c), which bounds the weights of rare classes), IGNORE (255) skipped.
+  w_c = 1 / ln(1.02 + p_c), which bounds the weights of rare classes), optionally raised to a
+  power (--class-weight-power 0.5 softens them), IGNORE (255) skipped.
+- --weed-focus F places a fraction F of the crops on a weed pixel, so the rare, small class is
+  seen often without a heavier loss weight.
+- --init-weights starts a further stage from earlier weights (fresh optimiser and schedule);
+  the metadata lists the earlier stages under "lineage" and sums their steps and time.
 - Adam, learning rate with a polynomial decay (power 0.9) over the run's progress, where
   progress = max(epochs done / epochs, time used / time budget), so a time-limited run still
   ends on a small learning rate.
@@ -298,6 +303,9 @@ def train(args: argparse.Namespace) -> dict:
         norm, class_w = ckpt["normalisation"], torch.tensor(ckpt["class_weights"], dtype=torch.float32)
         history = list(ckpt["history"])
         lineage = list(ckpt.get("lineage", []))
+        # a resumed run keeps the sampling and loss options it started with
+        args.weed_focus = float(ckpt.get("weed_focus", args.weed_focus))
+        args.class_weight_power = float(ckpt.get("class_weight_power", args.class_weight_power))
         budget_s = float(ckpt["budget_s"]) if args.time_budget_min is None else prior_s + 60.0 * args.time_budget_min
         start_batch = int(ckpt.get("batch_in_epoch", 0))
     else:
@@ -323,7 +331,7 @@ def train(args: argparse.Namespace) -> dict:
             "model": model.state_dict(), "optimizer": opt.state_dict(), "step": step, "epoch": epoch,
             "batch_in_epoch": batch_in_epoch, "elapsed_s": prior_s + time.perf_counter() - started,
             "budget_s": budget_s, "normalisation": norm, "class_weights": class_w.tolist(), "history": history,
-            "lineage": lineage,
+            "lineage": lineage, "weed_focus": args.weed_focus, "class_weight_power": args.class_weight_power,
         }
 
     def elapsed() -> float:
