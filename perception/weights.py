@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
-from sim.atomic import atomic_path, finite_or_none, json_default
+from sim.atomic import atomic_path, finite_or_none, json_default, read_json_object
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_WEIGHTS = REPO_ROOT / "assets" / "erfnet_weights.pt"
@@ -83,12 +83,7 @@ def load_metadata(path: str | Path) -> dict[str, Any]:
     mpath = metadata_path(path)
     if not mpath.is_file():
         raise FileNotFoundError(f"weights metadata {mpath} not found (expected beside {Path(path).name})")
-    try:
-        meta = json.loads(mpath.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"weights metadata {mpath} is not valid JSON: {exc}") from exc
-    if not isinstance(meta, dict):
-        raise ValueError(f"weights metadata {mpath}: expected a JSON object, got {type(meta).__name__}")
+    meta = read_json_object(mpath, "weights metadata")
     meta["input_normalisation"] = validate_normalisation(meta.get("input_normalisation"), str(mpath))
     return meta
 

@@ -1,4 +1,5 @@
-"""Atomic file writes: a reader never sees a half-written result that looks complete."""
+"""JSON and result files: atomic writes (a reader never sees a half-written result that looks
+complete) and checked reads (a clear error naming the file)."""
 from __future__ import annotations
 
 import json
@@ -54,3 +55,20 @@ def json_default(value: object) -> object:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def read_json_object(path: str | Path, what: str) -> dict:
+    """The JSON object in `path`; `what` names the file in errors (e.g. "weights metadata").
+
+    Missing file: FileNotFoundError. Unreadable, not JSON, or not an object: ValueError.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {path} not found")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{what} {path}: not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{what} {path}: expected a JSON object, got {type(data).__name__}")
+    return data

@@ -30,6 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from sim.atomic import read_json_object
 from sim.field import CLASS_NAMES, CROP, IGNORE, SOIL, WEED, Field
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
@@ -203,12 +204,7 @@ def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) ->
     meta_path = folder / "field.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"field folder {folder}: missing {meta_path.name}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{meta_path}: expected a JSON object, got {type(meta).__name__}")
+    meta = read_json_object(meta_path, "field metadata")
     if "gsd_m" not in meta:
         raise ValueError(f"{meta_path}: missing gsd_m (metres per pixel)")
     gsd = _check_gsd(meta["gsd_m"], str(meta_path))

@@ -17,12 +17,13 @@ Parameters live in assets/quadrotor.json (each with its unit and reasoning).
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import pybullet as p
+
+from sim.atomic import read_json_object
 
 ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
 DEFAULT_PARAMS_PATH = ASSETS_DIR / "quadrotor.json"
@@ -102,12 +103,7 @@ class VehicleParams:
     def from_json(cls, path: str | Path = DEFAULT_PARAMS_PATH) -> "VehicleParams":
         """Load the {name: {value, unit, why}} parameter file; unknown names are an error."""
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"vehicle parameter file not found: {path}")
-        try:
-            raw = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+        raw = read_json_object(path, "vehicle parameter file")
         known = set(cls.__dataclass_fields__)
         kwargs = {}
         for name, entry in raw.items():

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.atomic import atomic_path, write_json_atomic
+from sim.atomic import atomic_path, read_json_object, write_json_atomic
 
 
 def test_json_is_strict_and_complete(tmp_path):
@@ -26,3 +26,16 @@ def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
             raise RuntimeError("crash mid-write")
     assert path.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_read_json_object_names_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="thing .*none.json not found"):
+        read_json_object(tmp_path / "none.json", "thing")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="bad.json: not valid JSON"):
+        read_json_object(tmp_path / "bad.json", "thing")
+    (tmp_path / "list.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="list.json: expected a JSON object, got list"):
+        read_json_object(tmp_path / "list.json", "thing")
+    (tmp_path / "ok.json").write_text('{"a": 1}')
+    assert read_json_object(tmp_path / "ok.json", "thing") == {"a": 1}
