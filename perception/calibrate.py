@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from perception.dataset import SUMMARY, load_pair, read_manifest
+from perception.dataset import load_pair, read_manifest, read_summary
 from perception.erfnet import ERFNet
 from perception.evaluate import gsd_bin
 from perception.metrics import iou_per_class, mean_iou
@@ -143,7 +143,7 @@ def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir
     before, before_bins = binned_miou(logits, labels, (0.0, 0.0, 0.0))
     bias, after = coarse_to_fine_bias(logits, labels)
     _, after_bins = binned_miou(logits, labels, bias)
-    summary = json.loads((data_dir / SUMMARY).read_text()) if (data_dir / SUMMARY).is_file() else {}
+    summary = read_summary(data_dir)
     record = {
         "values": [round(float(v), 3) for v in bias],
         "fields": fields,

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from planner.coverage import Rect
+from sim.atomic import read_json_object
 from sim.camera import CameraModel, CameraPose
 from sim.field import IGNORE, Field
 from sim.region import ground_mask
@@ -293,6 +294,13 @@ def generate_dataset(
     }
     (out / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
     return out / MANIFEST
+
+
+def read_summary(data_dir: str | Path | None) -> dict:
+    """The dataset.json of a render folder (renderer, GSDs, label counts); {} when there is none."""
+    if data_dir is None or not (Path(data_dir) / SUMMARY).is_file():
+        return {}
+    return read_json_object(Path(data_dir) / SUMMARY, "dataset summary")
 
 
 def read_manifest(data_dir: str | Path) -> list[dict]:

@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
-from perception.dataset import SUMMARY, load_pair, read_manifest
+from perception.dataset import load_pair, read_manifest, read_summary
 from perception.erfnet import ERFNet, count_parameters
 from perception.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
@@ -74,11 +74,9 @@ def measure_normalisation(data_dir: Path, records: list[dict], n: int = 200, see
 
 def label_counts(data_dir: Path, records: list[dict]) -> np.ndarray:
     """Soil / crop / weed pixel counts: from dataset.json when present, else counted."""
-    summary = data_dir / SUMMARY
-    if summary.is_file():
-        lc = json.loads(summary.read_text()).get("label_counts")
-        if lc:
-            return np.array([lc["soil"], lc["crop"], lc["weed"]], dtype=np.float64)
+    lc = read_summary(data_dir).get("label_counts")
+    if lc:
+        return np.array([lc["soil"], lc["crop"], lc["weed"]], dtype=np.float64)
     counts = np.zeros(256, dtype=np.int64)
     for rec in records:
         _, lab = load_pair(data_dir, rec)
@@ -383,8 +381,7 @@ def train(args: argparse.Namespace) -> dict:
     save_checkpoint(args.checkpoint, state(start_batch if stop else 0))
     final = validate(model, norm, args.val, val_records, precision) if val_records else {}
     history.append({"step": step, "epoch": epoch, "elapsed_s": round(elapsed(), 1), "loss": last_loss, "val": final})
-    summary = json.loads((args.data / SUMMARY).read_text()) if (args.data / SUMMARY).is_file() else {}
-    val_summary = json.loads((args.val / SUMMARY).read_text()) if args.val is not None and (args.val / SUMMARY).is_file() else {}
+    summary, val_summary = read_summary(args.data), read_summary(args.val)
     meta = {
         "architecture": "ERFNet (Romera et al. 2017), 3 classes",
         "classes": {"0": "soil", "1": "crop", "2": "weed"},
