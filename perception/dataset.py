@@ -36,7 +36,16 @@ from sim.field import IGNORE, Field
 from sim.region import ground_mask
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-POTATO_NORTH = REPO_ROOT.parent / "shared" / "fields" / "potato-north"
+SHARED_FIELDS = REPO_ROOT.parent / "shared" / "fields"
+POTATO_NORTH = SHARED_FIELDS / "potato-north"
+# CIR network: trained on weedmap-a and weedmap-b only (weedmap-c and weedmap-003 stay unseen, one
+# to initialise the decision function and one to test, as in the paper's split). Validation is
+# the southern part of weedmap-b holding this share of its labelled pixels.
+WEEDMAP_TRAIN_FIELDS = ("weedmap-a", "weedmap-b")
+WEEDMAP_VAL_FIELD = "weedmap-b"
+WEEDMAP_VAL_FRACTION = 0.2
+# WeedMap rasters are ~50-60 % no-data; renders must show mostly labelled field.
+WEEDMAP_MIN_LABELLED = 0.5
 TRAIN_SEEDS = (101, 102, 103)
 VAL_SEEDS = (201,)
 # Calibration (perception.calibrate) needs a field that is neither trained on nor evaluated on.
@@ -78,6 +87,7 @@ class Source:
     name: str
     load: Callable[[], Field]
     region: Callable[[Field], Region] | None = None
+    min_labelled: float = 0.0  # least share of labelled (not IGNORE) pixels a render must show
 
 
 def footprint_half_extents(camera: CameraModel, altitude_m: float, yaw: float) -> tuple[float, float]:
@@ -161,6 +171,63 @@ def folder_source(path: Path, part: str) -> Source:
 
 
 
+def south_split_y(labels: np.ndarray, gsd_m: float, fraction: float) -> float:
+    """World y (m) below which `fraction` of the field's labelled pixels lie (row 0 is the north edge)."""
+    per_row = (labels != IGNORE).sum(axis=1)[::-1]  # south first
+    cum = np.cumsum(per_row)
+    if cum[-1] == 0:
+        raise ValueError("south_split_y: the field has no labelled pixels")
+    rows_south = int(np.searchsorted(cum, fraction * cum[-1]))
+    return rows_south * gsd_m
+
+
+def weedmap_source(name: str, part: str, root: Path = SHARED_FIELDS) -> Source:
+    """A WeedMap field folder: 'whole', or weedmap-b's 'train' (north) / 'holdout' (south) parts."""
+    path = Path(root) / name
+
+    def load() -> Field:
+        from sim.field_io import load_field_folder
+
+        return load_field_folder(path)
+
+    def region(field: Field) -> Region:
+        if part == "whole":
+            return Region.whole(field)
+        y = south_split_y(field.labels, field.gsd_m, WEEDMAP_VAL_FRACTION)
+        if part == "train":
+            return Region(0.0, field.width_m, y, field.height_m)
+        return Region(0.0, field.width_m, 0.0, y)
+
+    if part not in ("whole", "train", "holdout"):
+        raise ValueError(f"part must be 'whole', 'train' or 'holdout', got {part!r}")
+    suffix = {"whole": "", "train": "-north80", "holdout": "-south20"}[part]
+    return Source(f"{name}{suffix}", load, region, min_labelled=WEEDMAP_MIN_LABELLED)
+
+
+def weedmap_sources(split: str, root: Path = SHARED_FIELDS) -> list[Source]:
+    """The CIR network's training ('train') or validation ('val') sources."""
+    if split == "val":
+        return [weedmap_source(WEEDMAP_VAL_FIELD, "holdout", root)]
+    return [weedmap_source(n, "train" if n == WEEDMAP_VAL_FIELD else "whole", root) for n in WEEDMAP_TRAIN_FIELDS]
+
+
+def labelled_fraction(field: Field, camera: CameraModel, pose: CameraPose, grid: tuple[int, int] = (24, 18)) -> float:
+    """Share of a coarse grid of image points whose ground lies on labelled field (cheap: no render)."""
+    from sim.camera import image_to_ground
+
+    gu, gv = grid
+    u = (np.arange(gu) + 0.5) * camera.image_width_px / gu
+    v = (np.arange(gv) + 0.5) * camera.image_height_px / gv
+    uu, vv = np.meshgrid(u, v)
+    pts = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])
+    fx, fy, _ = field.world_to_pixel_matrix() @ image_to_ground(camera, pose) @ pts
+    col, row = np.floor(fx).astype(int), np.floor(fy).astype(int)
+    inside = (col >= 0) & (col < field.width_px) & (row >= 0) & (row < field.height_px)
+    labelled = np.zeros(col.shape, bool)
+    labelled[inside] = field.labels[row[inside], col[inside]] != IGNORE
+    return float(labelled.mean())
+
+
 def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> list[Source]:
     """Training ('train'), validation ('val') or calibration ('calib') sources.
 
@@ -180,11 +247,19 @@ def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> li
 
 
 def render_samples(
-    world, field: Field, region: Region, camera: CameraModel, gsds: Sequence[float], rng: np.random.Generator
+    world, field: Field, region: Region, camera: CameraModel, gsds: Sequence[float], rng: np.random.Generator,
+    min_labelled: float = 0.0, tries: int = 50,
 ) -> Iterator[tuple[CameraPose, float, np.ndarray, np.ndarray]]:
-    """Yield (pose, gsd, rgb, labels) per requested GSD, labels outside `region` set to IGNORE."""
+    """Yield (pose, gsd, rgb, labels) per requested GSD, labels outside `region` set to IGNORE.
+
+    min_labelled: poses are redrawn (up to `tries` times) until at least this share of the image
+    sees labelled field; the last draw is kept otherwise.
+    """
     for gsd in gsds:
-        pose = sample_pose(rng, camera, region, float(gsd))
+        for _ in range(tries):
+            pose = sample_pose(rng, camera, region, float(gsd))
+            if min_labelled <= 0 or labelled_fraction(field, camera, pose) >= min_labelled:
+                break
         cap = world.capture(camera, pose)
         labels = cap.labels.copy()
         inside = ground_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0],
@@ -231,10 +306,14 @@ def generate_dataset(
     counts = np.zeros(256, dtype=np.int64)
     per_field: dict[str, int] = {}
     used_renderer = None
+    bands: tuple[str, ...] | None = None
     tmp_manifest = out / (MANIFEST + ".tmp")
     with open(tmp_manifest, "w") as manifest:
         for si, source in enumerate(sources):
             field = source.load()
+            if bands is not None and field.bands != bands:
+                raise ValueError(f"source {source.name}: bands {list(field.bands)} differ from the other sources' {list(bands)}")
+            bands = field.bands
             region = source.region(field) if source.region else Region.whole(field)
             if gsds is not None:
                 wanted = [float(gsds[i % len(gsds)]) for i in range(per_source)]
@@ -250,7 +329,8 @@ def generate_dataset(
             with World(field, renderer=renderer) as world:
                 used_renderer = world.renderer
                 done = 0
-                for pose, gsd, rgb, labels in render_samples(world, field, region, camera, wanted, rng):
+                for pose, gsd, rgb, labels in render_samples(world, field, region, camera, wanted, rng,
+                                                             min_labelled=source.min_labelled):
                     name = f"{index:06d}.png"
                     cv2.imwrite(str(out / "rgb" / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
                     cv2.imwrite(str(out / "labels" / name), labels, [cv2.IMWRITE_PNG_COMPRESSION, 1])
@@ -289,6 +369,7 @@ def generate_dataset(
         "gsds_m": list(gsds) if gsds is not None else None,
         "label_counts": {"soil": int(counts[0]), "crop": int(counts[1]), "weed": int(counts[2]), "ignore": int(counts[255])},
         "renderer": used_renderer,
+        "bands": list(bands) if bands is not None else None,
         "seed": seed,
         "generation_s": round(time.perf_counter() - started, 1),
     }
@@ -343,8 +424,9 @@ def load_pair(data_dir: str | Path, record: dict) -> tuple[np.ndarray, np.ndarra
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Render ERFNet training / validation pairs.")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--split", choices=("train", "val", "calib"), default="train",
-                   help="train: the training fields; val: held-out fields at fixed GSDs; calib: a third procedural field at fixed GSDs")
+    p.add_argument("--split", choices=("train", "val", "calib", "weedmap-train", "weedmap-val"), default="train",
+                   help="train: the training fields; val: held-out fields at fixed GSDs; calib: a third procedural "
+                        "field at fixed GSDs; weedmap-train / weedmap-val: the CIR network's WeedMap fields")
     p.add_argument("--per-field", type=int, default=1200, help="renders per field")
     p.add_argument("--real", type=Path, action="append", default=None, help="real field folder(s) (default: potato-north when present)")
     p.add_argument("--no-real", action="store_true", help="procedural fields only")
@@ -352,12 +434,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     p.add_argument("--time-budget-min", type=float, default=None)
     args = p.parse_args(argv)
-    sources = default_sources(args.split, [] if args.no_real else args.real)
+    if args.split.startswith("weedmap-"):
+        sources = weedmap_sources(args.split.split("-", 1)[1])
+    else:
+        sources = default_sources(args.split, [] if args.no_real else args.real)
     manifest = generate_dataset(
         args.out,
         sources,
         args.per_field,
-        gsds=VAL_GSDS_M if args.split in ("val", "calib") else None,
+        gsds=VAL_GSDS_M if args.split in ("val", "calib", "weedmap-val") else None,
         seed=args.seed,
         renderer=args.renderer,
         time_budget_s=None if args.time_budget_min is None else 60.0 * args.time_budget_min,

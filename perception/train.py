@@ -40,7 +40,7 @@ from perception.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
 from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
 from sim.atomic import atomic_path
-from sim.field import IGNORE, WEED
+from sim.field import IGNORE, RGB_BANDS, WEED
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -70,6 +70,16 @@ def measure_normalisation(data_dir: Path, records: list[dict], n: int = 200, see
     mean = s / count
     std = np.sqrt(np.maximum(s2 / count - mean * mean, 1e-8))
     return {"mean": [round(float(v), 5) for v in mean], "std": [round(float(v), 5) for v in std]}
+
+
+def data_bands(data_dir: Path | None) -> list[str]:
+    """The channel names of a render folder's images (dataset.json 'bands'; RGB when not recorded)."""
+    return list(read_summary(data_dir).get("bands") or RGB_BANDS)
+
+
+def weights_bands(meta: dict) -> list[str]:
+    """The channel names a set of weights expects (metadata 'bands'; RGB when not recorded)."""
+    return list(meta.get("bands") or RGB_BANDS)
 
 
 def label_counts(data_dir: Path, records: list[dict]) -> np.ndarray:
@@ -284,6 +294,8 @@ def train(args: argparse.Namespace) -> dict:
     precision = resolve_precision(args.precision)
     records = read_manifest(args.data)
     val_records = read_manifest(args.val) if args.val is not None else []
+    if args.val is not None and data_bands(args.val) != data_bands(args.data):
+        raise ValueError(f"--val {args.val}: bands {data_bands(args.val)} differ from the training data's {data_bands(args.data)}")
 
     model = ERFNet()
     lineage: list[dict] = []
@@ -308,8 +320,10 @@ def train(args: argparse.Namespace) -> dict:
         start_batch = int(ckpt.get("batch_in_epoch", 0))
     else:
         step, epoch, prior_s, start_batch = 0, 0, 0.0, 0
-        # weights trained further keep the input normalisation they were trained with
-        norm = init_meta["input_normalisation"] if args.init_weights is not None else measure_normalisation(args.data, records, seed=args.seed)
+        # weights trained further keep the input normalisation they were trained with, unless the
+        # data has other bands (RGB weights fine-tuned on CIR renders measure their own)
+        same_bands = args.init_weights is not None and weights_bands(init_meta) == data_bands(args.data)
+        norm = init_meta["input_normalisation"] if same_bands else measure_normalisation(args.data, records, seed=args.seed)
         counts = label_counts(args.data, records)
         class_w = torch.tensor(enet_class_weights(counts) ** args.class_weight_power, dtype=torch.float32)
         history = []
@@ -386,7 +400,8 @@ def train(args: argparse.Namespace) -> dict:
         "architecture": "ERFNet (Romera et al. 2017), 3 classes",
         "classes": {"0": "soil", "1": "crop", "2": "weed"},
         "input_normalisation": norm,
-        "input_note": "RGB uint8 / 255, then (x - mean) / std per channel",
+        "bands": data_bands(args.data),
+        "input_note": "image uint8 / 255 (channels in the order of 'bands'), then (x - mean) / std per channel",
         "training_fields": sorted(set(r["field"] for r in records)),
         "training_pairs": len(records),
         "training_gsd_range_m": summary.get("gsd_range_m"),

@@ -13,6 +13,8 @@ import numpy as np
 SOIL, CROP, WEED = 0, 1, 2
 IGNORE = 255
 CLASS_NAMES = {SOIL: "soil", CROP: "crop", WEED: "weed"}
+RGB_BANDS: tuple[str, ...] = ("red", "green", "blue")
+"""What the three image channels hold, in order; a CIR composite is ("nir", "red", "green")."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,6 +28,7 @@ class Field:
     classes: dict = dataclass_field(default_factory=lambda: dict(CLASS_NAMES))
     source: str = ""
     license: str = ""
+    bands: tuple[str, ...] = RGB_BANDS
 
     def __post_init__(self) -> None:
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:
@@ -35,6 +38,8 @@ class Field:
                 f"field {self.name!r}: labels must be uint8 of the RGB size {self.rgb.shape[:2]}, "
                 f"got {self.labels.shape} {self.labels.dtype}"
             )
+        if len(self.bands) != 3 or not all(isinstance(b, str) and b for b in self.bands):
+            raise ValueError(f"field {self.name!r}: bands must be 3 channel names, got {self.bands!r}")
         if not (self.gsd_m > 0):
             raise ValueError(f"field {self.name!r}: gsd_m must be > 0 m/px, got {self.gsd_m!r}")
 

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from sim.atomic import read_json_object
-from sim.field import CLASS_NAMES, CROP, IGNORE, SOIL, WEED, Field
+from sim.field import CLASS_NAMES, CROP, IGNORE, RGB_BANDS, SOIL, WEED, Field
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
 # flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.
@@ -209,6 +209,7 @@ def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) ->
         raise ValueError(f"{meta_path}: missing gsd_m (metres per pixel)")
     gsd = _check_gsd(meta["gsd_m"], str(meta_path))
     classes = _parse_classes(meta.get("classes"), meta_path)
+    bands = _parse_bands(meta.get("bands"), meta_path)
     rgb_path = _find_rgb(folder)
     label_path = folder / "labels.png"
     if not label_path.is_file():
@@ -230,8 +231,17 @@ def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) ->
     _check_sizes(rgb, labels, rgb_path, label_path)
     return Field(
         name=str(meta.get("name", folder.name)), rgb=rgb, labels=labels, gsd_m=gsd, classes=classes,
-        source=str(meta.get("source", "")), license=str(meta.get("license", "")),
+        source=str(meta.get("source", "")), license=str(meta.get("license", "")), bands=bands,
     )
+
+
+def _parse_bands(value: object, meta_path: Path) -> tuple[str, ...]:
+    """field.json "bands": the three channel names of rgb.png, in order (default red, green, blue)."""
+    if value is None:
+        return RGB_BANDS
+    if not (isinstance(value, list) and len(value) == 3 and all(isinstance(b, str) and b.strip() for b in value)):
+        raise ValueError(f"{meta_path}: bands must be a list of 3 channel names like [\"nir\", \"red\", \"green\"], got {value!r}")
+    return tuple(b.strip().lower() for b in value)
 
 
 def _parse_classes(value: object, meta_path: Path) -> dict:
@@ -258,7 +268,7 @@ def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False,
             "name": field.name, "width_px": field.width_px, "height_px": field.height_px,
             "size_m": [field.width_m, field.height_m], "gsd_m": field.gsd_m,
             "classes": {str(k): v for k, v in field.classes.items()},
-            "source": field.source, "license": field.license, **(extra_meta or {}),
+            "source": field.source, "license": field.license, "bands": list(field.bands), **(extra_meta or {}),
         }
         params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
         if not cv2.imwrite(str(tmp / "rgb.png"), cv2.cvtColor(field.rgb, cv2.COLOR_RGB2BGR), params):
