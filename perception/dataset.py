@@ -30,9 +30,9 @@ import cv2
 import numpy as np
 
 from planner.coverage import Rect
-from sim.atomic import read_json_object
-from sim.camera import CameraModel, CameraPose
-from sim.field import IGNORE, Field
+from sim.core.io import read_json_object
+from sim.core.camera import CameraModel, CameraPose
+from sim.core.field import IGNORE, Field
 from sim.region import ground_mask
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -213,7 +213,7 @@ def weedmap_sources(split: str, root: Path = SHARED_FIELDS) -> list[Source]:
 
 def labelled_fraction(field: Field, camera: CameraModel, pose: CameraPose, grid: tuple[int, int] = (24, 18)) -> float:
     """Share of a coarse grid of image points whose ground lies on labelled field (cheap: no render)."""
-    from sim.camera import image_to_ground
+    from sim.core.camera import image_to_ground
 
     gu, gv = grid
     u = (np.arange(gu) + 0.5) * camera.image_width_px / gu

@@ -76,7 +76,7 @@ def score_samples(
 def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto"):
     """Yield (field name, gsd, rgb, labels) renders of the held-out sources at the validation GSDs."""
     from perception.dataset import VAL_GSDS_M, Region, default_sources, render_samples
-    from sim.camera import CameraModel
+    from sim.core.camera import CameraModel
     from sim.world import World
 
     rng = np.random.default_rng(seed)

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from perception.metrics import UNOBSERVED, SegmentationScores, confusion_matrix, scores_from_confusion
-from sim.field import Field
+from sim.core.field import Field
 
 _OUTSIDE = 255  # border value of the warp: cell centre outside the image
 
@@ -129,7 +129,7 @@ class FieldMap:
         return int(update.sum())
 
     def add_capture(self, capture, labels: np.ndarray) -> int:
-        """Fuse the segmentation `labels` of a sim.capture.Capture."""
+        """Fuse the segmentation `labels` of a sim.core.capture.Capture."""
         return self.add(labels, capture.image_to_field, capture.gsd_m)
 
     def ground_truth(self, field_labels: np.ndarray) -> np.ndarray:

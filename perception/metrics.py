@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-from sim.field import CROP, IGNORE, SOIL, WEED
+from sim.core.field import CROP, IGNORE, SOIL, WEED
 
 ALL_CLASSES: tuple[int, ...] = (SOIL, CROP, WEED)
 CLASSES_OF_INTEREST: tuple[int, ...] = (CROP, WEED)

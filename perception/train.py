@@ -39,8 +39,8 @@ from perception.erfnet import ERFNet, count_parameters
 from perception.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
 from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
-from sim.atomic import atomic_path
-from sim.field import IGNORE, RGB_BANDS, WEED
+from sim.core.io import atomic_path
+from sim.core.field import IGNORE, RGB_BANDS, WEED
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

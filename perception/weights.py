@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
-from sim.atomic import atomic_path, finite_or_none, json_default, read_json_object
+from sim.core.io import atomic_path, finite_or_none, json_default, read_json_object
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_WEIGHTS = REPO_ROOT / "assets" / "erfnet_weights.pt"

@@ -2,7 +2,7 @@
 
 The mission is specified in ground sampling distances (cm/px), because that is what the
 segmentation network cares about; the planner flies altitudes.  The conversion goes through
-sim.camera.CameraModel (GSD = h * S_w / (f * I_w)).  The coarsest level is the initial
+sim.core.camera.CameraModel (GSD = h * S_w / (f * I_w)).  The coarsest level is the initial
 lawnmower altitude h_max; finer levels are the candidate descent altitudes h'.
 
 A level the vehicle cannot serve (altitude below the safety floor or above the ceiling) is a
@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from sim.camera import CameraModel
+from sim.core.camera import CameraModel
 
 DEFAULT_GSD_LEVELS_CM: tuple[float, ...] = (1.0, 1.5, 2.0, 2.5, 3.0)
 DEFAULT_MIN_ALTITUDE_M = 2.0

@@ -1,6 +1,6 @@
 """Lawnmower coverage plans, descent sub-plans and the rectangle helpers that check them.
 
-World frame as in sim.camera: x east, y north, z up; the field is [0, W] x [0, H].
+World frame as in sim.core.camera: x east, y north, z up; the field is [0, W] x [0, H].
 All plans here fly yaw 0 (image right = east, image up = north), so a footprint is the
 axis-aligned rectangle of size CameraModel.footprint(z) centred below the waypoint.
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.camera import CameraModel
+from sim.core.camera import CameraModel
 
 _CORNERS = ("nw", "ne", "sw", "se")
 _COUNT_TOL = 1e-9

@@ -30,8 +30,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.atomic import read_json_object
-from sim.field import CLASS_NAMES, CROP, IGNORE, RGB_BANDS, SOIL, WEED, Field
+from sim.core.io import read_json_object
+from sim.core.field import CLASS_NAMES, CROP, IGNORE, RGB_BANDS, SOIL, WEED, Field
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
 # flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.field import Field
+from sim.core.field import Field
 from sim.procedural_field import class_fractions, generate_field
 
 _LABEL_COLOURS = np.zeros((256, 3), np.uint8)

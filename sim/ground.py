@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 import pybullet as p
 
-from sim.field import Field
+from sim.core.field import Field
 
 MAX_TILE_PX = 4096
 OVERVIEW_TEXTURE_PX = 512  # level bound before any capture: longest tile side at most this

@@ -26,9 +26,9 @@ from perception.metrics import evaluate
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM, AltitudeLevels, altitude_levels
 from planner.coverage import PlanWaypoint, Rect, descent_plan, field_lawnmower, footprint_rect
 from planner.strategies import STRATEGY_NAMES, Strategy, make_strategy
-from sim.camera import CameraModel, CameraPose
-from sim.capture import Capture
-from sim.field import CLASS_NAMES, Field
+from sim.core.camera import CameraModel, CameraPose
+from sim.core.capture import Capture
+from sim.core.field import CLASS_NAMES, Field
 from sim.field_io import resolve_field
 from sim.flight import FlightDiverged, FlightSim, LegResult, Waypoint
 from sim.offline_init import check_has_ground_truth, initialisation_data

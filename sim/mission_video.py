@@ -14,8 +14,8 @@ import numpy as np
 import pybullet as p
 
 from perception.field_map import FieldMap
-from sim.capture import Capture
-from sim.field import Field
+from sim.core.capture import Capture
+from sim.core.field import Field
 from sim.video import VideoWriter, colourise, label_thumbnail
 
 PANEL_W, PANEL_H = 640, 360

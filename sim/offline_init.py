@@ -20,9 +20,9 @@ from perception.inference import Segmenter
 from planner.altitudes import AltitudeLevels
 from planner.coverage import PlanWaypoint, Rect, field_lawnmower, footprint_rect
 from planner.initialisation import InitialisationData, initialise
-from sim.atomic import atomic_path
-from sim.camera import CameraModel, CameraPose
-from sim.field import IGNORE, Field
+from sim.core.io import atomic_path
+from sim.core.camera import CameraModel, CameraPose
+from sim.core.field import IGNORE, Field
 from sim.ground import default_cache_dir, field_digest
 from sim.region import observe_region
 from sim.world import World

@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.atomic import atomic_path  # noqa: E402
+from sim.core.io import atomic_path  # noqa: E402
 from sim.video import colourise  # noqa: E402
 
 

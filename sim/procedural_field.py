@@ -1,6 +1,6 @@
 """Procedural sugar-beet field: the simulator's embedded default orthomosaic.
 
-The field is painted in field pixel coordinates (u right/east, v down/south, see sim.field) in
+The field is painted in field pixel coordinates (u right/east, v down/south, see sim.core.field) in
 three layers:
 
 1. soil: a height field of clods and grooves (fractal noise at several octaves, ridged noise for
@@ -31,7 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.field import CLASS_NAMES, CROP, SOIL, WEED, Field
+from sim.core.field import CLASS_NAMES, CROP, SOIL, WEED, Field
 
 GENERATOR_VERSION = 1
 DEFAULT_WIDTH_M = 60.0

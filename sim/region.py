@@ -14,8 +14,8 @@ import numpy as np
 from perception.field_map import FieldMap
 from perception.metrics import CLASSES_OF_INTEREST, SegmentationScores, confusion_matrix, scores_from_confusion
 from planner.coverage import Rect
-from sim.capture import Capture
-from sim.field import Field
+from sim.core.capture import Capture
+from sim.core.field import Field
 
 
 def ground_mask(field: Field, image_to_field: np.ndarray, width: int, height: int, rect: Rect) -> np.ndarray:

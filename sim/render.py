@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 import pybullet as p
 
-from sim.camera import CameraModel, CameraPose, image_to_ground
-from sim.field import IGNORE, Field
+from sim.core.camera import CameraModel, CameraPose, image_to_ground
+from sim.core.field import IGNORE, Field
 
 RENDERERS = ("auto", "egl", "tiny")
 # Where each renderer's pixel sample lies relative to our pixel centre, corrected in the projection.

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.atomic import write_json_atomic
+from sim.core.io import write_json_atomic
 from sim.mission import MissionResult, images_per_gsd
 from sim.plots import plot_map, plot_trajectory
 from sim.video import label_thumbnail

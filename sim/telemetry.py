@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.atomic import atomic_path
+from sim.core.io import atomic_path
 
 PHASES = ("flight", "segmentation", "planning", "ground")
 PHASE_CODES = {name: i for i, name in enumerate(PHASES)}
@@ -118,7 +118,7 @@ def load_npz(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _atomic_write(path: Path, write, binary: bool) -> Path:
-    """Write through sim.atomic.atomic_path into an existing folder (a missing folder is an error)."""
+    """Write through sim.core.io.atomic_path into an existing folder (a missing folder is an error)."""
     if not path.parent.is_dir():
         raise FileNotFoundError(f"folder for telemetry file does not exist: {path.parent}")
     with atomic_path(path) as tmp:

@@ -12,7 +12,7 @@ Physics (applied every physics step, the caller steps the world):
   above the centre of mass, it also makes the small nose-up moment real rotor drag makes.
 
 Body frame: x forward, y left, z up, origin at the centre of mass.  Yaw 0 = body x along
-world east, which is also the camera's yaw convention (sim/camera.py).
+world east, which is also the camera's yaw convention (sim/core/camera.py).
 Parameters live in assets/quadrotor.json (each with its unit and reasoning).
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pybullet as p
 
-from sim.atomic import read_json_object
+from sim.core.io import read_json_object
 
 ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
 DEFAULT_PARAMS_PATH = ASSETS_DIR / "quadrotor.json"

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.atomic import atomic_path
+from sim.core.io import atomic_path
 
 LABEL_COLOURS = np.array(
     [[120, 84, 60], [40, 190, 40], [230, 40, 40]] + [[0, 0, 0]] * 251 + [[70, 70, 70]] * 2, dtype=np.uint8

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from sim.camera import CameraModel, CameraPose, ground_footprint_polygon
-from sim.capture import Capture
-from sim.field import Field
+from sim.core.camera import CameraModel, CameraPose, ground_footprint_polygon
+from sim.core.capture import Capture
+from sim.core.field import Field
 from sim.ground import MAX_TILE_PX, Ground
 from sim.render import image_to_field_matrix, load_renderer, render_rgb, warp_labels
 
@@ -34,7 +34,7 @@ class World:
         max_tile_px: int = MAX_TILE_PX,
     ) -> None:
         if not isinstance(field, Field):
-            raise ValueError(f"World needs a sim.field.Field, got {type(field).__name__}")
+            raise ValueError(f"World needs a sim.core.field.Field, got {type(field).__name__}")
         self.field = field
         self.client: int = p.connect(p.DIRECT)
         if self.client < 0:

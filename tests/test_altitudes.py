@@ -5,7 +5,7 @@ from planner.altitudes import (
     altitude_levels,
     parse_gsd_levels,
 )
-from sim.camera import CameraModel
+from sim.core.camera import CameraModel
 
 CAM = CameraModel()
 

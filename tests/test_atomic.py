@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.atomic import atomic_path, read_json_object, write_json_atomic
+from sim.core.io import atomic_path, read_json_object, write_json_atomic
 
 
 def test_json_is_strict_and_complete(tmp_path):

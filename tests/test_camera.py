@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.camera import CameraModel, CameraPose, ground_footprint_polygon, image_to_ground
-from sim.field import Field
+from sim.core.camera import CameraModel, CameraPose, ground_footprint_polygon, image_to_ground
+from sim.core.field import Field
 from sim.render import (
     clip_planes,
     image_to_field_matrix,

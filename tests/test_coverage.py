@@ -14,7 +14,7 @@ from planner.coverage import (
     lawnmower_over_rect,
     overlap_area,
 )
-from sim.camera import CameraModel
+from sim.core.camera import CameraModel
 
 CAM = CameraModel()
 H_MAX = CAM.altitude_for_gsd(0.03)  # footprint 14.4 m x 10.8 m

@@ -19,8 +19,8 @@ from perception.dataset import (
     sample_pose,
 )
 from planner.coverage import Rect
-from sim.camera import CameraModel, CameraPose, image_to_ground
-from sim.field import IGNORE, Field
+from sim.core.camera import CameraModel, CameraPose, image_to_ground
+from sim.core.field import IGNORE, Field
 from sim.region import ground_mask
 
 

@@ -8,8 +8,8 @@ import pytest
 
 from perception.field_map import FieldMap, cell_from_image, footprint_bbox
 from perception.metrics import UNOBSERVED
-from sim.camera import CameraModel, CameraPose, image_to_ground
-from sim.field import Field
+from sim.core.camera import CameraModel, CameraPose, image_to_ground
+from sim.core.field import Field
 
 
 def _tiny_field(h: int = 60, w: int = 80, gsd: float = 0.05, block: int = 1) -> Field:

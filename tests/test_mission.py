@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from planner.coverage import Rect
-from sim.camera import CameraModel, CameraPose
-from sim.capture import Capture
-from sim.field import Field
+from sim.core.camera import CameraModel, CameraPose
+from sim.core.capture import Capture
+from sim.core.field import Field
 from sim.mission import MissionConfig, descent_time_s
 from sim.region import observe_region, pixels_inside
 from sim.render import image_to_field_matrix

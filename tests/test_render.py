@@ -11,8 +11,8 @@ import pybullet as p
 import pytest
 
 import sim.render as render
-from sim.camera import CameraModel, CameraPose
-from sim.field import Field
+from sim.core.camera import CameraModel, CameraPose
+from sim.core.field import Field
 from sim.ground import (
     TextureCache,
     field_digest,

@@ -13,7 +13,7 @@ from planner.strategies import (
     LinearStrategy,
     make_strategy,
 )
-from sim.camera import CameraModel
+from sim.core.camera import CameraModel
 
 CAM = CameraModel()
 LEVELS = altitude_levels(CAM)  # 1.0 ... 3.0 cm/px

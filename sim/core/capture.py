@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.camera import CameraPose
+from sim.core.camera import CameraPose
 
 
 @dataclass(frozen=True, eq=False)
@@ -16,7 +16,7 @@ class Capture:
     labels: H x W uint8 ground truth from the same pose (0 soil, 1 crop, 2 weed, 255 outside
         the field); never blended at class borders.
     image_to_field: 3x3 homography from image pixels (u, v, 1) to field pixels (continuous
-        convention, see sim.camera and sim.field).
+        convention, see sim.core.camera and sim.core.field).
     gsd_m: metres per pixel on the ground at this altitude.
     time_s: simulation time of the shot (0 where nothing is flown).
     """
