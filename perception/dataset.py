@@ -31,7 +31,8 @@ import numpy as np
 
 from planner.coverage import Rect
 from sim.core.io import read_json_object
-from sim.core.camera import CameraModel, CameraPose
+from sim.core.camera import CameraModel
+from sim.core.pose import Pose
 from sim.core.field import IGNORE, Field
 from sim.region import ground_mask
 
@@ -99,7 +100,7 @@ def footprint_half_extents(camera: CameraModel, altitude_m: float, yaw: float) -
 
 def sample_pose(
     rng: np.random.Generator, camera: CameraModel, region: Region, gsd_m: float, tries: int = 20
-) -> CameraPose:
+) -> Pose:
     """A random pose at GSD `gsd_m` whose footprint lies inside `region` when any yaw allows it.
 
     Tries random yaws; if none fits, the footprint is centred on the region (its overhang is
@@ -112,7 +113,7 @@ def sample_pose(
         if region.x1 - region.x0 >= 2 * ex and region.y1 - region.y0 >= 2 * ey:
             x = float(rng.uniform(region.x0 + ex, region.x1 - ex))
             y = float(rng.uniform(region.y0 + ey, region.y1 - ey))
-            return CameraPose(x, y, z, yaw)
+            return Pose(x, y, z, yaw)
     # No yaw fits: take the axis-aligned yaw with the least overhang, centred where it overhangs.
     best = None
     for yaw in (0.0, math.pi / 2):
@@ -125,7 +126,7 @@ def sample_pose(
     cx, cy = 0.5 * (region.x0 + region.x1), 0.5 * (region.y0 + region.y1)
     x = float(rng.uniform(region.x0 + ex, region.x1 - ex)) if region.x1 - region.x0 > 2 * ex else cx
     y = float(rng.uniform(region.y0 + ey, region.y1 - ey)) if region.y1 - region.y0 > 2 * ey else cy
-    return CameraPose(x, y, z, yaw)
+    return Pose(x, y, z, yaw)
 
 
 def max_gsd_for_region(camera: CameraModel, region: Region, overhang: float = 1.25) -> float:
@@ -211,7 +212,7 @@ def weedmap_sources(split: str, root: Path = SHARED_FIELDS) -> list[Source]:
     return [weedmap_source(n, "train" if n == WEEDMAP_VAL_FIELD else "whole", root) for n in WEEDMAP_TRAIN_FIELDS]
 
 
-def labelled_fraction(field: Field, camera: CameraModel, pose: CameraPose, grid: tuple[int, int] = (24, 18)) -> float:
+def labelled_fraction(field: Field, camera: CameraModel, pose: Pose, grid: tuple[int, int] = (24, 18)) -> float:
     """Share of a coarse grid of image points whose ground lies on labelled field (cheap: no render)."""
     from sim.core.camera import image_to_ground
 
@@ -249,7 +250,7 @@ def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> li
 def render_samples(
     world, field: Field, region: Region, camera: CameraModel, gsds: Sequence[float], rng: np.random.Generator,
     min_labelled: float = 0.0, tries: int = 50,
-) -> Iterator[tuple[CameraPose, float, np.ndarray, np.ndarray]]:
+) -> Iterator[tuple[Pose, float, np.ndarray, np.ndarray]]:
     """Yield (pose, gsd, rgb, labels) per requested GSD, labels outside `region` set to IGNORE.
 
     min_labelled: poses are redrawn (up to `tries` times) until at least this share of the image

@@ -18,19 +18,10 @@ import math
 from dataclasses import dataclass
 
 from sim.core.camera import CameraModel
+from sim.core.pose import Pose
 
 _CORNERS = ("nw", "ne", "sw", "se")
 _COUNT_TOL = 1e-9
-
-
-@dataclass(frozen=True)
-class PlanWaypoint:
-    """A planned full stop: camera position (m, world frame) and yaw (rad). The conductor converts it."""
-
-    x: float
-    y: float
-    z: float
-    yaw: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -73,7 +64,7 @@ class Rect:
         return self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
 
 
-def footprint_rect(camera: CameraModel, waypoint: PlanWaypoint) -> Rect:
+def footprint_rect(camera: CameraModel, waypoint: Pose) -> Rect:
     """Ground rectangle seen from a waypoint (nadir camera; yaw must be a multiple of pi/2)."""
     quarter = waypoint.yaw / (0.5 * math.pi)
     if abs(quarter - round(quarter)) > 1e-9:
@@ -118,7 +109,7 @@ def grid_counts(extent_m: float, footprint_m: float) -> int:
 
 def lawnmower_over_rect(
     camera: CameraModel, rect: Rect, altitude_m: float, start_corner: str = "nw", yaw: float = 0.0
-) -> list[PlanWaypoint]:
+) -> list[Pose]:
     """Boustrophedon waypoints at altitude_m whose footprints tile `rect` without overlap.
 
     The grid is anchored at `start_corner` ("nw", "ne", "sw" or "se"); the first row runs from
@@ -133,16 +124,16 @@ def lawnmower_over_rect(
     north, west = start_corner[0] == "n", start_corner[1] == "w"
     xs = [rect.x0 + (i + 0.5) * fw for i in range(ncols)] if west else [rect.x1 - (i + 0.5) * fw for i in range(ncols)]
     ys = [rect.y1 - (j + 0.5) * fh for j in range(nrows)] if north else [rect.y0 + (j + 0.5) * fh for j in range(nrows)]
-    plan: list[PlanWaypoint] = []
+    plan: list[Pose] = []
     for j, y in enumerate(ys):
         row = xs if j % 2 == 0 else xs[::-1]
-        plan.extend(PlanWaypoint(x, y, altitude_m, yaw) for x in row)
+        plan.extend(Pose(x, y, altitude_m, yaw) for x in row)
     return plan
 
 
 def field_lawnmower(
     camera: CameraModel, width_m: float, height_m: float, altitude_m: float, start_corner: str = "nw"
-) -> list[PlanWaypoint]:
+) -> list[Pose]:
     """The field's coverage plan at altitude_m: lawnmower over [0, width_m] x [0, height_m]."""
     if not (width_m > 0 and height_m > 0):
         raise ValueError(f"field size must be > 0 m, got width_m={width_m!r}, height_m={height_m!r}")
@@ -155,11 +146,11 @@ def _path_length(points: list[tuple[float, float, float]]) -> float:
 
 def descent_plan(
     camera: CameraModel,
-    parent: PlanWaypoint,
+    parent: Pose,
     altitude_m: float,
-    next_waypoint: PlanWaypoint | None = None,
+    next_waypoint: Pose | None = None,
     within: Rect | None = None,
-) -> list[PlanWaypoint]:
+) -> list[Pose]:
     """Sub-lawnmower at altitude_m covering the footprint of `parent` (a waypoint at a higher altitude).
 
     With `within` (the field's rectangle) only the part of the parent footprint inside it is
@@ -180,7 +171,7 @@ def descent_plan(
         rect = clipped
     if next_waypoint is None:
         return lawnmower_over_rect(camera, rect, altitude_m, "nw")
-    best: list[PlanWaypoint] | None = None
+    best: list[Pose] | None = None
     best_len = math.inf
     for corner in _CORNERS:
         sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
@@ -194,9 +185,9 @@ def descent_plan(
 
 
 def insert_descent(
-    plan: list[PlanWaypoint], index: int, camera: CameraModel, altitude_m: float, nearest_next: bool = True,
+    plan: list[Pose], index: int, camera: CameraModel, altitude_m: float, nearest_next: bool = True,
     within: Rect | None = None,
-) -> tuple[list[PlanWaypoint], list[PlanWaypoint]]:
+) -> tuple[list[Pose], list[Pose]]:
     """Insert a descent over plan[index]'s footprint before plan[index + 1].
 
     Returns (new_plan, sub_plan); `plan` itself is not modified.  With nearest_next the sub-plan's

@@ -20,9 +20,10 @@ from typing import Callable
 import numpy as np
 
 from planner.altitudes import AltitudeLevels
-from planner.coverage import PlanWaypoint, Rect, descent_plan, field_lawnmower
+from sim.core.pose import Pose
+from planner.coverage import Rect, descent_plan, field_lawnmower
 
-ObserveFn = Callable[[list[PlanWaypoint], float], tuple[float, float]]
+ObserveFn = Callable[[list[Pose], float], tuple[float, float]]
 FORMAT_VERSION = 1
 
 

@@ -29,7 +29,6 @@ a long wait on the ground cannot freeze it.
 from __future__ import annotations
 
 import math
-import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from dataclasses import dataclass
 import pybullet as p
 
 from sim.controller import ControllerGains, SE3Controller
+from sim.core.pose import Pose
 from sim.telemetry import PHASE_CODES, Telemetry
 from sim.trajectory import Leg, TrajectoryLimits, trapezoid_time
 from sim.vehicle import PHYSICS_DT_S, Quadrotor, VehicleParams, default_params, yaw_from_quaternion
@@ -53,29 +53,11 @@ class FlightDiverged(RuntimeError):
 
 
 @dataclass(frozen=True)
-class Waypoint:
-    x: float
-    y: float
-    z: float
-    yaw: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("x", "y", "z", "yaw"):
-            v = getattr(self, name)
-            if not (isinstance(v, numbers.Real) and math.isfinite(v)):
-                raise ValueError(f"Waypoint.{name} must be a finite number, got {v!r}")
-
-    @property
-    def position(self) -> tuple[float, float, float]:
-        return (float(self.x), float(self.y), float(self.z))
-
-
-@dataclass(frozen=True)
 class LegResult:
     """What flying one leg cost and how the capture went."""
 
-    start: Waypoint
-    target: Waypoint
+    start: Pose
+    target: Pose
     ruckig_duration_s: float      # sum of the reference durations (take-off: climb + level leg)
     flown_s: float                # sim time from leg start to 'reached' (the capture instant)
     distance_m: float             # length of the straight reference path(s)
@@ -154,7 +136,7 @@ class FlightSim:
         self.airborne = False
         self.diverged: str | None = None
         pos, quat, _, _ = self.vehicle.read_state()
-        self._hold = Waypoint(pos[0], pos[1], pos[2], yaw_from_quaternion(*quat))
+        self._hold = Pose(pos[0], pos[1], pos[2], yaw_from_quaternion(*quat))
         self._commands = [0.0, 0.0, 0.0, 0.0]
 
     # ------------------------------------------------------------------ public API
@@ -163,16 +145,16 @@ class FlightSim:
         """Simulation clock (s) since this simulator was created."""
         return self.physics_steps * self.dt_s
 
-    def camera_pose(self) -> tuple[float, float, float, float]:
-        """(x, y, z, yaw) of the body now; the camera is on a nadir gimbal at the body origin."""
+    def pose(self) -> Pose:
+        """The body's pose now; the camera is on a nadir gimbal at the body origin, so it is also the camera's."""
         pos, quat, _, _ = self.vehicle.read_state()
-        return float(pos[0]), float(pos[1]), float(pos[2]), yaw_from_quaternion(*quat)
+        return Pose(float(pos[0]), float(pos[1]), float(pos[2]), yaw_from_quaternion(*quat))
 
-    def fly_to(self, wp: Waypoint) -> LegResult:
+    def fly_to(self, wp: Pose) -> LegResult:
         """Fly a rest-to-rest leg to `wp` (the first call takes off) and return when it is reached."""
         self._check_usable()
-        if not isinstance(wp, Waypoint):
-            raise ValueError(f"fly_to expects a Waypoint, got {type(wp).__name__}")
+        if not isinstance(wp, Pose):
+            raise ValueError(f"fly_to expects a Pose, got {type(wp).__name__}")
         if wp.z < self.config.min_altitude_m + self.position_tolerance_m:
             raise ValueError(f"waypoint altitude {wp.z:.3f} m is below the safety floor "
                              f"{self.config.min_altitude_m + self.position_tolerance_m:.2f} m")
@@ -181,7 +163,7 @@ class FlightSim:
         legs: list[Leg] = []
         takeoff = not self.airborne
         if takeoff and (abs(wp.x - start.x) > 1e-9 or abs(wp.y - start.y) > 1e-9):
-            climb = Waypoint(start.x, start.y, wp.z, start.yaw)
+            climb = Pose(start.x, start.y, wp.z, start.yaw)
             legs.append(Leg(start.position, climb.position, start.yaw, start.yaw, self.limits))
             legs.append(Leg(climb.position, wp.position, start.yaw, wp.yaw, self.limits))
         else:
@@ -191,11 +173,11 @@ class FlightSim:
         try:
             for leg in legs:
                 speed, err, leg_max = self._run(leg, len(self.legs), PHASE_CODES["flight"], settle=True, steps=0)
-                self._hold = Waypoint(*leg.target, leg.yaw_target)
+                self._hold = Pose(*leg.target, leg.yaw_target)
                 max_err = max(max_err, leg_max)
         finally:
             self.flight_s += self.time_s - t0  # the clock ran, whatever happened
-        self._hold = wp if abs(wp.yaw - self._hold.yaw) < 1e-9 else Waypoint(wp.x, wp.y, wp.z, self._hold.yaw)
+        self._hold = wp if abs(wp.yaw - self._hold.yaw) < 1e-9 else Pose(wp.x, wp.y, wp.z, self._hold.yaw)
         flown = self.time_s - t0
         result = LegResult(start=start, target=wp, ruckig_duration_s=sum(leg.duration_s for leg in legs),
                            flown_s=flown, distance_m=sum(leg.distance_m for leg in legs),
@@ -365,7 +347,7 @@ class FlightSim:
         self._diverge(reason)
 
 
-def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0, 0.0)) -> list[Waypoint]:
+def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0, 0.0)) -> list[Pose]:
     """Boustrophedon grid of nx x ny waypoints (rows along x, alternating direction)."""
     if nx < 1 or ny < 1 or not (spacing_m > 0) or not (altitude_m > 0):
         raise ValueError(f"lawnmower needs nx, ny >= 1 and spacing, altitude > 0, got {nx}, {ny}, "
@@ -374,7 +356,7 @@ def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0
     for j in range(ny):
         cols = range(nx) if j % 2 == 0 else range(nx - 1, -1, -1)
         for i in cols:
-            out.append(Waypoint(origin[0] + i * spacing_m, origin[1] + j * spacing_m, altitude_m))
+            out.append(Pose(origin[0] + i * spacing_m, origin[1] + j * spacing_m, altitude_m))
     return out
 
 

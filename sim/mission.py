@@ -24,13 +24,14 @@ from perception.field_map import FieldMap
 from perception.inference import Segmenter
 from perception.metrics import evaluate
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM, AltitudeLevels, altitude_levels
-from planner.coverage import PlanWaypoint, Rect, descent_plan, field_lawnmower, footprint_rect
+from sim.core.pose import Pose
+from planner.coverage import Rect, descent_plan, field_lawnmower, footprint_rect
 from planner.strategies import STRATEGY_NAMES, Strategy, make_strategy
-from sim.core.camera import CameraModel, CameraPose
+from sim.core.camera import CameraModel
 from sim.core.capture import Capture
 from sim.core.field import CLASS_NAMES, Field
 from sim.field_io import resolve_field
-from sim.flight import FlightDiverged, FlightSim, LegResult, Waypoint
+from sim.flight import FlightDiverged, FlightSim, LegResult
 from sim.offline_init import check_has_ground_truth, initialisation_data
 from sim.region import map_scores_in, observe_region
 from sim.trajectory import Leg, TrajectoryLimits
@@ -88,10 +89,7 @@ class ImageRecord:
     index: int
     kind: str  # "coverage" or "descent"
     time_s: float
-    x: float
-    y: float
-    z: float
-    yaw: float
+    pose: Pose
     gsd_cm: float
     sigma: float
     miou: float
@@ -148,8 +146,8 @@ def descent_time_s(camera: CameraModel, limits: TrajectoryLimits, h_max: float, 
     direct leg w_i -> w_{i+1}, plus the compute hover at each extra image.
     """
     fw, _ = camera.footprint(h_max)
-    parent = PlanWaypoint(0.0, 0.0, h_max)
-    nxt = PlanWaypoint(fw, 0.0, h_max)
+    parent = Pose(0.0, 0.0, h_max)
+    nxt = Pose(fw, 0.0, h_max)
     sub = descent_plan(camera, parent, h_prime, nxt)
     points = [(parent.x, parent.y, parent.z)] + [(w.x, w.y, w.z) for w in sub] + [(nxt.x, nxt.y, nxt.z)]
     via = sum(Leg(a, b, 0.0, 0.0, limits).duration_s for a, b in zip(points, points[1:]))
@@ -179,7 +177,7 @@ class _PendingDescent:
 
 @dataclass(frozen=True)
 class _Stop:
-    waypoint: PlanWaypoint
+    waypoint: Pose
     kind: str  # "coverage" | "descent"
 
 
@@ -272,9 +270,8 @@ class Mission:
             while index < len(route):
                 stop = route[index]
                 wp = stop.waypoint
-                leg = flight.fly_to(Waypoint(wp.x, wp.y, wp.z, wp.yaw))
-                x, y, z, yaw = flight.camera_pose()
-                capture = world.capture(camera, CameraPose(x, y, z, yaw), time_s=flight.time_s)
+                leg = flight.fly_to(wp)
+                capture = world.capture(camera, flight.pose(), time_s=flight.time_s)
                 t0 = time.perf_counter()
                 prediction = segmenter.segment(capture.rgb)
                 segment_s = time.perf_counter() - t0
@@ -283,7 +280,7 @@ class Mission:
                 region = footprint_rect(camera, wp)
                 sigma = observe_region([capture], [prediction], field, region).sigma
                 record = ImageRecord(
-                    index=len(images), kind=stop.kind, time_s=capture.time_s, x=x, y=y, z=z, yaw=yaw,
+                    index=len(images), kind=stop.kind, time_s=capture.time_s, pose=capture.pose,
                     gsd_cm=100.0 * capture.gsd_m, sigma=sigma, miou=evaluate(capture.labels, prediction).miou,
                     segment_s=segment_s, leg_flown_s=leg.flown_s, leg_ruckig_s=leg.ruckig_duration_s,
                     capture_speed_mps=leg.capture_speed_mps,

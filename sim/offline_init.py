@@ -18,10 +18,11 @@ import numpy as np
 
 from perception.inference import Segmenter
 from planner.altitudes import AltitudeLevels
-from planner.coverage import PlanWaypoint, Rect, field_lawnmower, footprint_rect
+from sim.core.pose import Pose
+from planner.coverage import Rect, field_lawnmower, footprint_rect
 from planner.initialisation import InitialisationData, initialise
 from sim.core.io import atomic_path
-from sim.core.camera import CameraModel, CameraPose
+from sim.core.camera import CameraModel
 from sim.core.field import IGNORE, Field
 from sim.ground import default_cache_dir, field_digest
 from sim.region import observe_region
@@ -67,16 +68,16 @@ class RegionObserver:
         self.world, self.segmenter, self.camera, self.regions = world, segmenter, camera, regions
         self.images = 0
 
-    def region_of(self, waypoint: PlanWaypoint) -> Rect:
+    def region_of(self, waypoint: Pose) -> Rect:
         """The h_max region whose footprint contains the first waypoint of a plan."""
         for rect in self.regions:
             if rect.contains_point(waypoint.x, waypoint.y, tol=1e-6):
                 return rect
         raise ValueError(f"waypoint ({waypoint.x:.2f}, {waypoint.y:.2f}) lies in no h_max region")
 
-    def __call__(self, waypoints: list[PlanWaypoint], gsd_m: float) -> tuple[float, float]:
+    def __call__(self, waypoints: list[Pose], gsd_m: float) -> tuple[float, float]:
         rect = self.region_of(waypoints[0])
-        captures = [self.world.capture(self.camera, CameraPose(w.x, w.y, w.z, w.yaw)) for w in waypoints]
+        captures = [self.world.capture(self.camera, w) for w in waypoints]
         predictions = self.segmenter.segment([c.rgb for c in captures])
         self.images += len(captures)
         obs = observe_region(captures, predictions, self.world.field, rect)

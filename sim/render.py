@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 import pybullet as p
 
-from sim.core.camera import CameraModel, CameraPose, image_to_ground
+from sim.core.camera import CameraModel, image_axes, image_to_ground
+from sim.core.pose import Pose
 from sim.core.field import IGNORE, Field
 
 RENDERERS = ("auto", "egl", "tiny")
@@ -69,9 +70,9 @@ def load_renderer(client: int, requested: str = "auto") -> tuple[str, int | None
     return "tiny", None
 
 
-def view_matrix(pose: CameraPose) -> list[float]:
+def view_matrix(pose: Pose) -> list[float]:
     """OpenGL view matrix of the nadir camera: eye at the optical centre, up = image-up (-image-down)."""
-    _, (dx, dy) = pose.image_axes()
+    _, (dx, dy) = image_axes(pose.yaw)
     return list(
         p.computeViewMatrix(
             cameraEyePosition=[pose.x, pose.y, pose.z],
@@ -84,7 +85,7 @@ def view_matrix(pose: CameraPose) -> list[float]:
 NEAR_PLANE_M = 0.25  # the camera sits at the vehicle's body origin: clip the vehicle's own visuals
 
 
-def clip_planes(pose: CameraPose, ground_z: float = 0.0) -> tuple[float, float]:
+def clip_planes(pose: Pose, ground_z: float = 0.0) -> tuple[float, float]:
     """(near, far) with the ground well inside the depth range at any altitude.
 
     near is 0.25 m (less only when the camera is lower than 0.5 m) so that the vehicle the camera
@@ -112,7 +113,7 @@ def projection_matrix(
     return proj
 
 
-def render_rgb(client: int, renderer: str, camera: CameraModel, pose: CameraPose) -> np.ndarray:
+def render_rgb(client: int, renderer: str, camera: CameraModel, pose: Pose) -> np.ndarray:
     """H x W x 3 uint8 image of the scene from `pose` with p.getCameraImage (no segmentation mask)."""
     global _NUMPY_WARNED
     if renderer not in PRINCIPAL_OFFSET_PX:
@@ -138,7 +139,7 @@ def render_rgb(client: int, renderer: str, camera: CameraModel, pose: CameraPose
     return np.ascontiguousarray(rgba.reshape(h, w, 4)[:, :, :3])
 
 
-def image_to_field_matrix(field: Field, camera: CameraModel, pose: CameraPose) -> np.ndarray:
+def image_to_field_matrix(field: Field, camera: CameraModel, pose: Pose) -> np.ndarray:
     """3x3 homography from image pixels to field pixels (continuous convention)."""
     return field.world_to_pixel_matrix() @ image_to_ground(camera, pose)
 
@@ -172,7 +173,7 @@ def warp_labels(labels: np.ndarray, image_to_field: np.ndarray, width_px: int, h
     )
 
 
-def world_to_image(camera: CameraModel, pose: CameraPose, x: float, y: float) -> tuple[float, float]:
+def world_to_image(camera: CameraModel, pose: Pose, x: float, y: float) -> tuple[float, float]:
     """Continuous image pixel (u, v) where the ground point (x, y) appears (inverse homography)."""
     uvw = np.linalg.solve(image_to_ground(camera, pose), np.array([x, y, 1.0]))
     return float(uvw[0] / uvw[2]), float(uvw[1] / uvw[2])
@@ -182,7 +183,7 @@ def _ndc_to_pixel(camera: CameraModel, ndc_x: float, ndc_y: float) -> tuple[floa
     return 0.5 * (ndc_x + 1.0) * camera.image_width_px, 0.5 * (1.0 - ndc_y) * camera.image_height_px
 
 
-def project_with_gl_matrices(camera: CameraModel, pose: CameraPose, point_xyz: tuple[float, float, float]) -> tuple[float, float]:
+def project_with_gl_matrices(camera: CameraModel, pose: Pose, point_xyz: tuple[float, float, float]) -> tuple[float, float]:
     """Pixel (u, v) of a 3D point through the same view/projection matrices the renderer gets
     (without the renderer's sample-offset correction); used to check the matrices against the
     homography."""

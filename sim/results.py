@@ -8,11 +8,18 @@ from pathlib import Path
 import numpy as np
 
 from sim.core.io import write_json_atomic
-from sim.mission import MissionResult, images_per_gsd
+from sim.mission import ImageRecord, MissionResult, images_per_gsd
 from sim.plots import plot_map, plot_trajectory
 from sim.video import label_thumbnail
 
 RESULTS_FILE = "results.json"
+
+
+def image_row(record: ImageRecord) -> dict:
+    """One per_image entry: the record with its pose flattened to x, y, z, yaw."""
+    row = asdict(record)
+    pose = row.pop("pose")
+    return {"index": row.pop("index"), "kind": row.pop("kind"), "time_s": row.pop("time_s"), **pose, **row}
 
 
 def results_dict(result: MissionResult) -> dict:
@@ -55,7 +62,7 @@ def results_dict(result: MissionResult) -> dict:
         "max_capture_speed_mps": max((leg.capture_speed_mps for leg in legs), default=0.0),
         "wall_s": result.wall_s,
         "machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
-        "per_image": [asdict(r) for r in result.images],
+        "per_image": [image_row(r) for r in result.images],
     }
 
 
@@ -67,7 +74,7 @@ def write_outputs(result: MissionResult, out_dir: str | Path) -> Path:
     title = f"{result.config.strategy} on {result.field.name}: mIoU {result.scores['miou']:.3f}, {flight.time_s:.0f} s"
     arrays = flight.telemetry.arrays()
     positions = arrays["position"].reshape(-1, 3)
-    caps = np.array([[r.x, r.y, r.z] for r in result.images]).reshape(-1, 3)
+    caps = np.array([r.pose.position for r in result.images]).reshape(-1, 3)
     gsd = np.array([r.gsd_cm for r in result.images])
     plot_trajectory(out / "trajectory.png", positions, caps, gsd, (result.field.width_m, result.field.height_m), title)
     fmap = result.field_map

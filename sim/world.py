@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from sim.core.camera import CameraModel, CameraPose, ground_footprint_polygon
+from sim.core.camera import CameraModel, ground_footprint_polygon
+from sim.core.pose import Pose
 from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.ground import MAX_TILE_PX, Ground
@@ -53,7 +54,7 @@ class World:
     def connected(self) -> bool:
         return self.client >= 0
 
-    def capture(self, camera: CameraModel, pose: CameraPose, time_s: float = 0.0) -> Capture:
+    def capture(self, camera: CameraModel, pose: Pose, time_s: float = 0.0) -> Capture:
         """One nadir shot from `pose` (optical centre, yaw): rendered RGB + warped labels."""
         if not self.connected:
             raise RuntimeError("World is closed")
@@ -124,7 +125,7 @@ def _median_capture_ms(world: World, camera: CameraModel, gsd_m: float, repeats:
     fw, fh = camera.footprint(z)
     xs = np.linspace(min(0.5 * fw, 0.5 * f.width_m), max(f.width_m - 0.5 * fw, 0.5 * f.width_m), 4)
     ys = np.linspace(min(0.5 * fh, 0.5 * f.height_m), max(f.height_m - 0.5 * fh, 0.5 * f.height_m), 3)
-    poses = [CameraPose(float(x), float(y), z, yaw=0.1 * i) for i, (x, y) in enumerate((x, y) for y in ys for x in xs)]
+    poses = [Pose(float(x), float(y), z, yaw=0.1 * i) for i, (x, y) in enumerate((x, y) for y in ys for x in xs)]
     for pose in poses:  # warm-up: builds/loads the levels this GSD needs
         world.capture(camera, pose)
     wall, cpu = [], []

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.core.camera import CameraModel, CameraPose, ground_footprint_polygon, image_to_ground
+from sim.core.camera import CameraModel, ground_footprint_polygon, image_axes, image_to_ground
+from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.render import (
     clip_planes,
@@ -47,19 +48,19 @@ def test_bad_camera_model_raises():
 
 
 def test_image_axes_rotate_with_yaw():
-    (rx, ry), (dx, dy) = CameraPose(0, 0, 1, 0.0).image_axes()
+    (rx, ry), (dx, dy) = image_axes(Pose(0, 0, 1, 0.0).yaw)
     assert (rx, ry, dx, dy) == pytest.approx((1, 0, 0, -1))
-    (rx, ry), (dx, dy) = CameraPose(0, 0, 1, math.pi / 2).image_axes()
+    (rx, ry), (dx, dy) = image_axes(Pose(0, 0, 1, math.pi / 2).yaw)
     assert (rx, ry, dx, dy) == pytest.approx((0, 1, 1, 0), abs=1e-12)
     for yaw in (0.3, -2.0, 4.0):
-        r, d = (np.array(a) for a in CameraPose(0, 0, 1, yaw).image_axes())
+        r, d = (np.array(a) for a in image_axes(Pose(0, 0, 1, yaw).yaw))
         assert r @ d == pytest.approx(0, abs=1e-12)
         assert r[0] * d[1] - r[1] * d[0] == pytest.approx(-1.0)  # looking down: right x down = -z (a mirror-free image)
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])
 def test_homography_round_trip_and_footprint(yaw):
-    pose = CameraPose(3.0, -2.0, 5.5, yaw)
+    pose = Pose(3.0, -2.0, 5.5, yaw)
     h = image_to_ground(CAM, pose)
     # principal point -> straight below the camera
     c = h @ np.array([240.0, 180.0, 1.0])
@@ -73,17 +74,17 @@ def test_homography_round_trip_and_footprint(yaw):
     assert sides == pytest.approx([4.8, 3.6, 4.8, 3.6])
     # one pixel step right moves one GSD along the image-right axis
     step = h @ np.array([241.0, 180.0, 1.0]) - c
-    assert step[:2] == pytest.approx(0.01 * np.array(pose.image_axes()[0]))
+    assert step[:2] == pytest.approx(0.01 * np.array(image_axes(pose.yaw)[0]))
 
 
 def test_ground_below_camera_raises():
     with pytest.raises(ValueError, match="above the ground"):
-        image_to_ground(CAM, CameraPose(0, 0, 0.0))
+        image_to_ground(CAM, Pose(0, 0, 0.0))
     with pytest.raises(ValueError, match="above the ground"):
-        clip_planes(CameraPose(0, 0, -1.0))
+        clip_planes(Pose(0, 0, -1.0))
 
 
-@pytest.mark.parametrize("pose", [CameraPose(1.0, 2.0, 5.5, 0.0), CameraPose(-3.0, 4.0, 16.5, 1.1), CameraPose(0.5, 0.5, 2.0, -2.8)])
+@pytest.mark.parametrize("pose", [Pose(1.0, 2.0, 5.5, 0.0), Pose(-3.0, 4.0, 16.5, 1.1), Pose(0.5, 0.5, 2.0, -2.8)])
 def test_gl_matrices_agree_with_homography(pose):
     """The view/projection handed to getCameraImage project ground points where the homography says."""
     h = image_to_ground(CAM, pose)
@@ -95,7 +96,7 @@ def test_gl_matrices_agree_with_homography(pose):
 
 def test_image_to_field_matrix_composes_world_to_pixel():
     field = Field("f", np.zeros((300, 400, 3), np.uint8), np.zeros((300, 400), np.uint8), 0.01)
-    pose = CameraPose(2.0, 1.0, 5.5, 0.0)
+    pose = Pose(2.0, 1.0, 5.5, 0.0)
     m = image_to_field_matrix(field, CAM, pose)
     assert (m @ [240, 180, 1])[:2] == pytest.approx(field.world_to_pixel(2.0, 1.0))
     # north up at yaw 0: image down = field rows down, same scale at GSD = field GSD

@@ -3,8 +3,8 @@ import math
 
 import pytest
 
+from sim.core.pose import Pose
 from planner.coverage import (
-    PlanWaypoint,
     Rect,
     covered_fraction,
     descent_plan,
@@ -35,14 +35,14 @@ def test_rect_helpers():
 
 
 def test_footprint_rect_matches_camera():
-    r = footprint_rect(CAM, PlanWaypoint(10.0, 20.0, H_MAX))
+    r = footprint_rect(CAM, Pose(10.0, 20.0, H_MAX))
     fw, fh = CAM.footprint(H_MAX)
     assert (r.width, r.height) == pytest.approx((fw, fh))
     assert r.centre == pytest.approx((10.0, 20.0))
-    rot = footprint_rect(CAM, PlanWaypoint(0.0, 0.0, H_MAX, yaw=math.pi / 2))
+    rot = footprint_rect(CAM, Pose(0.0, 0.0, H_MAX, yaw=math.pi / 2))
     assert (rot.width, rot.height) == pytest.approx((fh, fw))
     with pytest.raises(ValueError):
-        footprint_rect(CAM, PlanWaypoint(0.0, 0.0, H_MAX, yaw=0.3))
+        footprint_rect(CAM, Pose(0.0, 0.0, H_MAX, yaw=0.3))
 
 
 @pytest.mark.parametrize("size", [(50.0, 30.0), (43.2, 32.4), (10.0, 60.0), (3.0, 3.0)])
@@ -93,7 +93,7 @@ def test_narrow_field_single_column():
 
 @pytest.mark.parametrize("gsd", [0.01, 0.015, 0.02, 0.025])
 def test_descent_plan_covers_parent(gsd):
-    parent = PlanWaypoint(7.2, 24.6, H_MAX)
+    parent = Pose(7.2, 24.6, H_MAX)
     h = CAM.altitude_for_gsd(gsd)
     sub = descent_plan(CAM, parent, h)
     rects = [footprint_rect(CAM, p) for p in sub]
@@ -118,12 +118,12 @@ def test_descent_plan_within_the_field_covers_only_the_inside_part():
     assert len(sub) < len(full)
     assert all(overlap_area(r, inside) > 0 for r in rects)
     with pytest.raises(ValueError, match="does not overlap"):
-        descent_plan(CAM, PlanWaypoint(100.0, 100.0, H_MAX), h, within=field)
+        descent_plan(CAM, Pose(100.0, 100.0, H_MAX), h, within=field)
 
 
 def test_descent_plan_rejects_higher_altitude():
     with pytest.raises(ValueError):
-        descent_plan(CAM, PlanWaypoint(0, 0, 10.0), 12.0)
+        descent_plan(CAM, Pose(0, 0, 10.0), 12.0)
 
 
 def test_insert_descent_places_sub_plan_before_next():

@@ -19,7 +19,8 @@ from perception.dataset import (
     sample_pose,
 )
 from planner.coverage import Rect
-from sim.core.camera import CameraModel, CameraPose, image_to_ground
+from sim.core.camera import CameraModel, image_to_ground
+from sim.core.pose import Pose
 from sim.core.field import IGNORE, Field
 from sim.region import ground_mask
 
@@ -48,7 +49,7 @@ def test_sample_pose_falls_back_when_region_too_small():
 def test_ground_mask_matches_projection():
     field = Field("f", np.zeros((200, 300, 3), np.uint8), np.zeros((200, 300), np.uint8), 0.01)
     cam = CameraModel(image_width_px=40, image_height_px=30)
-    pose = CameraPose(1.5, 1.0, 1.0, yaw=0.3)
+    pose = Pose(1.5, 1.0, 1.0, yaw=0.3)
     h = field.world_to_pixel_matrix() @ image_to_ground(cam, pose)
     region = Region(1.5, 3.0, 0.0, 2.0)  # east half of the footprint
     mask = ground_mask(field, h, 40, 30, Rect(region.x0, region.y0, region.x1, region.y1))

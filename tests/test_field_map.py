@@ -8,7 +8,8 @@ import pytest
 
 from perception.field_map import FieldMap, cell_from_image, footprint_bbox
 from perception.metrics import UNOBSERVED
-from sim.core.camera import CameraModel, CameraPose, image_to_ground
+from sim.core.camera import CameraModel, image_to_ground
+from sim.core.pose import Pose
 from sim.core.field import Field
 
 
@@ -36,7 +37,7 @@ def test_camera_homography_round_trip_with_yaw():
     """Labels sampled from the field through a capture's homography fuse back onto the field."""
     field = _tiny_field(200, 240, 0.02, block=12)
     cam = CameraModel(image_width_px=48, image_height_px=36)
-    pose = CameraPose(2.4, 2.0, 1.5, yaw=0.7)
+    pose = Pose(2.4, 2.0, 1.5, yaw=0.7)
     h = field.world_to_pixel_matrix() @ image_to_ground(cam, pose)
     # sample the field at each image pixel centre (what a perfect segmenter would return)
     u, v = np.meshgrid(np.arange(48) + 0.5, np.arange(36) + 0.5)

@@ -8,7 +8,8 @@ import pybullet as p
 import pytest
 
 from sim.controller import ControllerGains, SE3Controller
-from sim.flight import FlightDiverged, FlightSim, LegResult, Waypoint, benchmark_flight, lawnmower
+from sim.core.pose import Pose
+from sim.flight import FlightDiverged, FlightSim, LegResult, benchmark_flight, lawnmower
 from sim.telemetry import COLUMNS, PHASE_CODES, load_npz
 from sim.vehicle import default_params
 
@@ -52,7 +53,7 @@ def test_lawnmower_tracking_and_captures(mission):
         assert r.capture_speed_mps < sim.speed_tolerance_mps
         assert r.capture_error_m < sim.position_tolerance_m
         assert r.analytic_s > 0 and r.distance_m > 0
-    x, y, z, yaw = sim.camera_pose()
+    x, y, z, yaw = sim.pose().position + (sim.pose().yaw,)
     last = results[-1].target
     assert np.hypot(x - last.x, y - last.y) < 0.1 and abs(z - last.z) < 0.1 and abs(yaw) < 0.05
 
@@ -70,7 +71,7 @@ def test_mission_clock_is_split_into_flight_and_hovers(mission):
 def test_hover_holds_altitude_within_2cm():
     sim = FlightSim(telemetry_rate_hz=240.0)
     try:
-        sim.fly_to(Waypoint(0.0, 0.0, 6.0))
+        sim.fly_to(Pose(0.0, 0.0, 6.0))
         sim.hover(1.0, "planning")  # settle
         sim.hover(3.0, "segmentation")
         arr = sim.telemetry.arrays()
@@ -90,10 +91,10 @@ def test_works_in_a_given_client_and_hover_before_takeoff():
         sim = FlightSim(client=cid, home=(1.0, 1.0))
         sim.hover(0.5, "planning")  # still on the ground: the clock runs, the motors do not
         assert sim.hover_s["planning"] == pytest.approx(0.5)
-        assert sim.camera_pose()[2] == pytest.approx(default_params().landing_gear_height_m, abs=2e-3)
-        r = sim.fly_to(Waypoint(1.0, 1.0, 3.0, yaw=0.5))
+        assert sim.pose().z == pytest.approx(default_params().landing_gear_height_m, abs=2e-3)
+        r = sim.fly_to(Pose(1.0, 1.0, 3.0, yaw=0.5))
         assert r.takeoff and r.capture_error_m < 0.1
-        assert sim.camera_pose()[3] == pytest.approx(0.5, abs=0.05)
+        assert sim.pose().yaw == pytest.approx(0.5, abs=0.05)
         sim.close()  # not its client: stays connected
         assert p.isConnected(cid)
     finally:
@@ -103,12 +104,12 @@ def test_works_in_a_given_client_and_hover_before_takeoff():
 def test_guard_trips_on_wrong_sign_gains():
     sim = FlightSim(controller_gains=ControllerGains(k_attitude=-225.0, k_rate=-24.0))
     with pytest.raises(FlightDiverged, match="tilt") as info:
-        sim.fly_to(Waypoint(0.0, 0.0, 5.0))
+        sim.fly_to(Pose(0.0, 0.0, 5.0))
     assert "60.0 deg" in info.value.reason
     assert len(sim.telemetry) > 0  # what was flown stays available
     assert sim.flight_s == pytest.approx(sim.time_s) and sim.time_s > 0  # and its time is accounted
     with pytest.raises(FlightDiverged, match="already diverged"):
-        sim.fly_to(Waypoint(0.0, 0.0, 5.0))
+        sim.fly_to(Pose(0.0, 0.0, 5.0))
     sim.close()
 
 
@@ -116,17 +117,17 @@ def test_guard_trips_on_swapped_rotors():
     params = default_params()
     swapped = dataclasses.replace(params, rotor_angles_deg=(135.0, -45.0, -135.0, 45.0))  # front <-> rear
     sim = FlightSim()
-    sim.fly_to(Waypoint(0.0, 0.0, 4.0))
+    sim.fly_to(Pose(0.0, 0.0, 4.0))
     sim.controller = SE3Controller(swapped)  # the controller believes the wrong layout
     with pytest.raises(FlightDiverged) as info:
-        sim.fly_to(Waypoint(5.0, 0.0, 4.0))
+        sim.fly_to(Pose(5.0, 0.0, 4.0))
     assert any(word in info.value.reason for word in ("tilt", "tracking error", "altitude"))
     sim.close()
 
 
 def test_guard_trips_on_unplanned_low_altitude():
     sim = FlightSim()
-    sim.fly_to(Waypoint(0.0, 0.0, 1.0))
+    sim.fly_to(Pose(0.0, 0.0, 1.0))
 
     class MotorsOff(SE3Controller):
         def compute(self, *args):
@@ -144,21 +145,21 @@ def test_guard_trips_on_tracking_error():
     sim = FlightSim()
     sim.controller = SE3Controller(dataclasses.replace(default_params(), mass_kg=0.6))
     with pytest.raises(FlightDiverged, match="tracking error 2.0"):
-        sim.fly_to(Waypoint(0.0, 0.0, 10.0))
-    assert sim.camera_pose()[2] < 0.3  # on the ground the whole time: the altitude guard was not armed
+        sim.fly_to(Pose(0.0, 0.0, 10.0))
+    assert sim.pose().z < 0.3  # on the ground the whole time: the altitude guard was not armed
     sim.close()
 
 
 def test_bad_arguments():
     sim = FlightSim()
     with pytest.raises(ValueError, match="safety floor"):
-        sim.fly_to(Waypoint(0.0, 0.0, 0.2))
+        sim.fly_to(Pose(0.0, 0.0, 0.2))
     with pytest.raises(ValueError, match="phase"):
         sim.hover(1.0, "lunch")
     with pytest.raises(ValueError, match="seconds"):
         sim.hover(-1.0, "planning")
-    with pytest.raises(ValueError, match="Waypoint.z"):
-        Waypoint(0.0, 0.0, float("inf"))
+    with pytest.raises(ValueError, match="Pose.z"):
+        Pose(0.0, 0.0, float("inf"))
     sim.close()
     with pytest.raises(ValueError, match="telemetry"):
         FlightSim(telemetry_rate_hz=0.0)
@@ -193,7 +194,7 @@ def test_sample_hook_sees_every_telemetry_sample():
     sim = FlightSim(telemetry_rate_hz=20.0)
     seen = []
     sim.sample_hook = lambda t, pos, quat: seen.append((t, pos[2], len(quat)))
-    sim.fly_to(Waypoint(0.0, 0.0, 2.0))
+    sim.fly_to(Pose(0.0, 0.0, 2.0))
     sim.hover(0.5, "planning")
     assert len(seen) == len(sim.telemetry) > 10
     np.testing.assert_allclose([s[0] for s in seen], sim.telemetry.arrays()["t"])

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from planner.coverage import Rect
-from sim.core.camera import CameraModel, CameraPose
+from sim.core.camera import CameraModel
+from sim.core.pose import Pose
 from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.mission import MissionConfig, descent_time_s
@@ -25,7 +26,7 @@ def _flat_field(width_px=400, height_px=300, gsd=0.01) -> Field:
     return Field("flat", rgb, labels, gsd)
 
 
-def _capture(field: Field, camera: CameraModel, pose: CameraPose) -> Capture:
+def _capture(field: Field, camera: CameraModel, pose: Pose) -> Capture:
     h2f = image_to_field_matrix(field, camera, pose)
     labels = np.zeros((camera.image_height_px, camera.image_width_px), np.uint8)
     return Capture(np.zeros(labels.shape + (3,), np.uint8), labels, pose, camera.gsd(pose.z), h2f)
@@ -34,7 +35,7 @@ def _capture(field: Field, camera: CameraModel, pose: CameraPose) -> Capture:
 def test_pixels_inside_selects_the_rectangle():
     field = _flat_field()
     camera = CameraModel(image_width_px=48, image_height_px=36)
-    pose = CameraPose(2.0, 1.5, camera.altitude_for_gsd(0.05))  # footprint 2.4 x 1.8 m around (2, 1.5)
+    pose = Pose(2.0, 1.5, camera.altitude_for_gsd(0.05))  # footprint 2.4 x 1.8 m around (2, 1.5)
     mask = pixels_inside(_capture(field, camera, pose), field, Rect(2.0, 0.0, 4.0, 3.0))
     assert mask.shape == (36, 48)
     assert mask[:, 24:].all() and not mask[:, :24].any()  # east half of the image only
@@ -43,7 +44,7 @@ def test_pixels_inside_selects_the_rectangle():
 def test_observe_region_pools_only_pixels_in_the_region_and_field():
     field = _flat_field()
     camera = CameraModel(image_width_px=48, image_height_px=36)
-    pose = CameraPose(3.9, 1.5, camera.altitude_for_gsd(0.05))  # half the footprint past the east edge (x = 4 m)
+    pose = Pose(3.9, 1.5, camera.altitude_for_gsd(0.05))  # half the footprint past the east edge (x = 4 m)
     cap = _capture(field, camera, pose)
     truth = np.where(np.arange(48)[None, :] < 24, 1, 255).astype(np.uint8).repeat(36, 0)
     cap = Capture(cap.rgb, truth, cap.pose, cap.gsd_m, cap.image_to_field)

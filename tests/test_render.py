@@ -11,7 +11,8 @@ import pybullet as p
 import pytest
 
 import sim.render as render
-from sim.core.camera import CameraModel, CameraPose
+from sim.core.camera import CameraModel
+from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.ground import (
     TextureCache,
@@ -149,7 +150,7 @@ def test_egl_missing_raises_or_falls_back(cache, monkeypatch):
     with pytest.warns(RuntimeWarning, match="falling back to TinyRenderer"):
         with World(field, "auto", cache) as w:
             assert w.renderer == "tiny"
-            assert w.capture(SMALL_CAM, CameraPose(0.3, 0.2, 1.0)).rgb.shape == (120, 160, 3)
+            assert w.capture(SMALL_CAM, Pose(0.3, 0.2, 1.0)).rgb.shape == (120, 160, 3)
 
 
 def test_auto_prefers_egl_when_it_loads(cache):
@@ -175,7 +176,7 @@ def test_pixels_sample_the_texel_under_their_centre(renderer, cache):
     field = coded_field()
     with make_world(field, renderer, cache, lod=False, max_tile_px=128) as w:  # 12 tiles of unequal size
         for z, yaw in [(1.0, 0.3), (0.8, 0.7), (1.3, -2.0)]:  # GSD <= field GSD: no minification
-            cap = w.capture(SMALL_CAM, CameraPose(2.0, 1.5, z, yaw))
+            cap = w.capture(SMALL_CAM, Pose(2.0, 1.5, z, yaw))
             col, row = decode(cap.rgb)
             pts = pixel_centres_in_field(cap, SMALL_CAM)
             hit = (col == np.floor(pts[..., 0])) & (row == np.floor(pts[..., 1]))
@@ -193,7 +194,7 @@ def test_flat_ground_keeps_texture_colour(renderer, cache):
     field = Field("flat", rgb, np.zeros((200, 300), np.uint8), 0.01)
     with make_world(field, renderer, cache) as w:
         for z in (SMALL_CAM.altitude_for_gsd(0.01), SMALL_CAM.altitude_for_gsd(0.03)):
-            cap = w.capture(SMALL_CAM, CameraPose(0.8, 1.0, z, 0.4))
+            cap = w.capture(SMALL_CAM, Pose(0.8, 1.0, z, 0.4))
             inside = cv2.erode((cap.labels != 255).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
             left = pixel_centres_in_field(cap, SMALL_CAM)[..., 0] < 140
             diff = np.abs(cap.rgb.astype(int) - [123, 201, 37])[inside & left]
@@ -218,7 +219,7 @@ def test_marker_appears_at_its_projection(renderer, cache):
     mx, my = field.pixel_to_world(c0 + 4.5, r0 + 4.5)
     with make_world(field, renderer, cache) as w:
         for gsd, yaw, dx, dy in [(0.01, 0.0, -0.3, 0.2), (0.02, 0.9, 0.4, -0.3), (0.03, -2.4, -0.5, -0.4)]:
-            pose = CameraPose(mx + dx, my + dy, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            pose = Pose(mx + dx, my + dy, SMALL_CAM.altitude_for_gsd(gsd), yaw)
             cap = w.capture(SMALL_CAM, pose)
             expected = world_to_image(SMALL_CAM, pose, mx, my)
             got = _red_centroid(cap.rgb, expected)
@@ -234,7 +235,7 @@ def test_rgb_and_labels_line_up(renderer, cache):
     field = Field("classes", PALETTE[labels], labels, 0.01)
     with make_world(field, renderer, cache, max_tile_px=128) as w:
         for gsd, yaw in [(0.01, 0.5), (0.03, 0.0), (0.02, -1.2)]:
-            pose = CameraPose(2.1, 1.4, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            pose = Pose(2.1, 1.4, SMALL_CAM.altitude_for_gsd(gsd), yaw)
             cap = w.capture(SMALL_CAM, pose)
             dist = np.linalg.norm(cap.rgb[:, :, None, :].astype(float) - PALETTE[None, None].astype(float), axis=-1)
             seen = dist.argmin(-1)
@@ -254,23 +255,23 @@ def test_own_vehicle_is_not_in_the_image(cache):
         pytest.skip(f"no vehicle model at {urdf}")
     field = coded_field(200, 300)
     with World(field, "tiny", cache) as w:
-        pose = CameraPose(1.5, 1.0, 1.2, 0.3)
+        pose = Pose(1.5, 1.0, 1.2, 0.3)
         bare = w.capture(SMALL_CAM, pose).rgb
         body = p.loadURDF(str(urdf), [pose.x, pose.y, pose.z], p.getQuaternionFromEuler([0, 0, pose.yaw]),
                           physicsClientId=w.client)
         assert body >= 0
         assert (w.capture(SMALL_CAM, pose).rgb == bare).all()
         # and the vehicle is visible to a camera farther away (so the check above could fail)
-        seen = w.capture(SMALL_CAM, CameraPose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb
-        assert (seen != w.capture(SMALL_CAM, CameraPose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb).sum() == 0
+        seen = w.capture(SMALL_CAM, Pose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb
+        assert (seen != w.capture(SMALL_CAM, Pose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb).sum() == 0
         p.removeBody(body, physicsClientId=w.client)
-        assert (seen != w.capture(SMALL_CAM, CameraPose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb).any()
+        assert (seen != w.capture(SMALL_CAM, Pose(pose.x, pose.y, pose.z + 0.6, pose.yaw)).rgb).any()
 
 
 def test_capture_fields(cache):
     field = coded_field(60, 80)
     with World(field, "tiny", cache) as w:
-        pose = CameraPose(0.4, 0.3, 1.0, 0.2)
+        pose = Pose(0.4, 0.3, 1.0, 0.2)
         cap = w.capture(SMALL_CAM, pose, time_s=12.5)
         assert cap.rgb.shape == (120, 160, 3) and cap.rgb.dtype == np.uint8
         assert cap.labels.shape == (120, 160) and cap.labels.dtype == np.uint8
@@ -279,7 +280,7 @@ def test_capture_fields(cache):
         assert cap.image_to_field == pytest.approx(render.image_to_field_matrix(field, SMALL_CAM, pose))
         assert set(np.unique(cap.labels)) == {0, 255}  # field and outside
         with pytest.raises(ValueError, match="altitude"):
-            w.capture(SMALL_CAM, CameraPose(0.4, 0.3, -1.0))
+            w.capture(SMALL_CAM, Pose(0.4, 0.3, -1.0))
     with pytest.raises(RuntimeError, match="closed"):
         w.capture(SMALL_CAM, pose)
 
@@ -312,7 +313,7 @@ def noise_field() -> Field:
 
 
 def _error_vs_area_reference(world: World, field: Field, gsd: float, yaw: float) -> float:
-    pose = CameraPose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+    pose = Pose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(gsd), yaw)
     cap = world.capture(SMALL_CAM, pose)
     k = gsd / field.gsd_m
     small = cv2.resize(field.rgb, (round(field.width_px / k), round(field.height_px / k)), interpolation=cv2.INTER_AREA)
@@ -345,13 +346,13 @@ def test_lod_binds_only_when_level_changes(cache):
     field = noise_field()
     with World(field, "tiny", cache, max_tile_px=256) as w:
         g = w.ground
-        pose = CameraPose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(0.02), 0.0)
+        pose = Pose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(0.02), 0.0)
         w.capture(SMALL_CAM, pose)
         assert g.binds > len(g.tiles)  # initial overview binds plus the new level
         before = g.binds
-        w.capture(SMALL_CAM, CameraPose(2.05, 1.45, pose.z, 0.0))  # same tiles, same level
+        w.capture(SMALL_CAM, Pose(2.05, 1.45, pose.z, 0.0))  # same tiles, same level
         assert g.binds == before  # nothing rebound
-        w.capture(SMALL_CAM, CameraPose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(0.01), 0.0))
+        w.capture(SMALL_CAM, Pose(2.0, 1.5, SMALL_CAM.altitude_for_gsd(0.01), 0.0))
         assert g.binds > before
         assert g.bind_for_view(0.01) > 0  # the tiles outside that footprint change level now
         assert g.bind_for_view(0.01) == 0

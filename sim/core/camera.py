@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.core.pose import Pose
+
 
 @dataclass(frozen=True)
 class CameraModel:
@@ -72,22 +74,13 @@ class CameraModel:
         )
 
 
-@dataclass(frozen=True)
-class CameraPose:
-    """Where the camera is when it captures: optical centre in world metres and the image yaw."""
-
-    x: float
-    y: float
-    z: float
-    yaw: float = 0.0
-
-    def image_axes(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """World (x, y) directions of image right (+u) and image down (+v)."""
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return (c, s), (s, -c)
+def image_axes(yaw: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """World (x, y) directions of image right (+u) and image down (+v) for a camera at `yaw`."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (c, s), (s, -c)
 
 
-def image_to_ground(camera: CameraModel, pose: CameraPose, ground_z: float = 0.0) -> np.ndarray:
+def image_to_ground(camera: CameraModel, pose: Pose, ground_z: float = 0.0) -> np.ndarray:
     """3x3 homography from image pixels (u, v, 1) to world ground points (x, y, 1).
 
     For a nadir camera over a flat ground the mapping is affine: a ray through pixel (u, v)
@@ -96,7 +89,7 @@ def image_to_ground(camera: CameraModel, pose: CameraPose, ground_z: float = 0.0
     h = pose.z - ground_z
     if h <= 0:
         raise ValueError(f"camera must be above the ground (height {h:.3f} m)")
-    (rx, ry), (dx, dy) = pose.image_axes()
+    (rx, ry), (dx, dy) = image_axes(pose.yaw)
     k = h / camera.focal_px
     cx, cy = 0.5 * camera.image_width_px, 0.5 * camera.image_height_px
     return np.array(
@@ -108,7 +101,7 @@ def image_to_ground(camera: CameraModel, pose: CameraPose, ground_z: float = 0.0
     )
 
 
-def ground_footprint_polygon(camera: CameraModel, pose: CameraPose, ground_z: float = 0.0) -> np.ndarray:
+def ground_footprint_polygon(camera: CameraModel, pose: Pose, ground_z: float = 0.0) -> np.ndarray:
     """World (x, y) corners of the image footprint, 4 x 2, clockwise from the top-left pixel corner."""
     w, h = camera.image_width_px, camera.image_height_px
     corners = np.array([[0, 0, 1], [w, 0, 1], [w, h, 1], [0, h, 1]], dtype=float)

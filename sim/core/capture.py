@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.core.camera import CameraPose
+from sim.core.pose import Pose
 
 
 @dataclass(frozen=True, eq=False)
@@ -23,7 +23,7 @@ class Capture:
 
     rgb: np.ndarray
     labels: np.ndarray
-    pose: CameraPose
+    pose: Pose
     gsd_m: float
     image_to_field: np.ndarray
     time_s: float = 0.0
