@@ -5,7 +5,7 @@ altitudes covering a GSD range (default 0.8-3.5 cm/px) and `sim.world.World.capt
 the RGB image and its labels.  Pairs are written as PNG (rgb/NNNNNN.png, labels/NNNNNN.png)
 with a manifest of JSON lines (field, pose, GSD, files) and a summary dataset.json.
 
-Regions: a source may restrict the camera to a world rectangle (e.g. the western 75 % of a
+Rects: a source may restrict the camera to a world rectangle (e.g. the western 75 % of a
 real field, holding its eastern 25 % out for evaluation).  The footprint is placed inside the
 region whenever it fits; any label pixel whose ground point lies outside the region (or outside
 the field) is set to IGNORE, so a held-out region is never scored in training and only the
@@ -29,9 +29,9 @@ from typing import Callable, Iterator, Sequence
 import cv2
 import numpy as np
 
-from planner.coverage import Rect
 from sim.core.io import read_json_object
 from sim.core.camera import CameraModel
+from sim.core.geometry import Rect
 from sim.core.pose import Pose
 from sim.core.field import IGNORE, Field
 from sim.region import ground_mask
@@ -61,33 +61,12 @@ SUMMARY = "dataset.json"
 
 
 @dataclass(frozen=True)
-class Region:
-    """World rectangle [x0, x1] x [y0, y1] in metres."""
-
-    x0: float
-    x1: float
-    y0: float
-    y1: float
-
-    def __post_init__(self) -> None:
-        if not (self.x1 > self.x0 and self.y1 > self.y0):
-            raise ValueError(f"Region needs x1 > x0 and y1 > y0, got {self}")
-
-    @classmethod
-    def whole(cls, field: Field) -> "Region":
-        return cls(0.0, field.width_m, 0.0, field.height_m)
-
-    def as_dict(self) -> dict:
-        return {"x0": self.x0, "x1": self.x1, "y0": self.y0, "y1": self.y1}
-
-
-@dataclass(frozen=True)
 class Source:
     """A field to render from, a name for the manifest and the region the camera may see."""
 
     name: str
     load: Callable[[], Field]
-    region: Callable[[Field], Region] | None = None
+    region: Callable[[Field], Rect] | None = None
     min_labelled: float = 0.0  # least share of labelled (not IGNORE) pixels a render must show
 
 
@@ -99,7 +78,7 @@ def footprint_half_extents(camera: CameraModel, altitude_m: float, yaw: float) -
 
 
 def sample_pose(
-    rng: np.random.Generator, camera: CameraModel, region: Region, gsd_m: float, tries: int = 20
+    rng: np.random.Generator, camera: CameraModel, region: Rect, gsd_m: float, tries: int = 20
 ) -> Pose:
     """A random pose at GSD `gsd_m` whose footprint lies inside `region` when any yaw allows it.
 
@@ -129,7 +108,7 @@ def sample_pose(
     return Pose(x, y, z, yaw)
 
 
-def max_gsd_for_region(camera: CameraModel, region: Region, overhang: float = 1.25) -> float:
+def max_gsd_for_region(camera: CameraModel, region: Rect, overhang: float = 1.25) -> float:
     """Largest GSD whose footprint's short side is at most `overhang` x the region's short side.
 
     Keeps renders of a narrow real field from being mostly off-field (IGNORE) pixels.
@@ -159,13 +138,13 @@ def folder_source(path: Path, part: str) -> Source:
 
         return load_field_folder(path)
 
-    def region(field: Field) -> Region:
+    def region(field: Field) -> Rect:
         split = (1.0 - HOLDOUT_EAST_FRACTION) * field.width_m
         if part == "train":
-            return Region(0.0, split, 0.0, field.height_m)
+            return Rect(0.0, 0.0, split, field.height_m)
         if part == "holdout":
-            return Region(split, field.width_m, 0.0, field.height_m)
-        return Region.whole(field)
+            return Rect(split, 0.0, field.width_m, field.height_m)
+        return field.rect
 
     suffix = {"train": "-west75", "holdout": "-east25", "whole": ""}[part]
     return Source(f"{Path(path).name}{suffix}", load, region)
@@ -191,13 +170,13 @@ def weedmap_source(name: str, part: str, root: Path = SHARED_FIELDS) -> Source:
 
         return load_field_folder(path)
 
-    def region(field: Field) -> Region:
+    def region(field: Field) -> Rect:
         if part == "whole":
-            return Region.whole(field)
+            return field.rect
         y = south_split_y(field.labels, field.gsd_m, WEEDMAP_VAL_FRACTION)
         if part == "train":
-            return Region(0.0, field.width_m, y, field.height_m)
-        return Region(0.0, field.width_m, 0.0, y)
+            return Rect(0.0, y, field.width_m, field.height_m)
+        return Rect(0.0, 0.0, field.width_m, y)
 
     if part not in ("whole", "train", "holdout"):
         raise ValueError(f"part must be 'whole', 'train' or 'holdout', got {part!r}")
@@ -248,7 +227,7 @@ def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> li
 
 
 def render_samples(
-    world, field: Field, region: Region, camera: CameraModel, gsds: Sequence[float], rng: np.random.Generator,
+    world, field: Field, region: Rect, camera: CameraModel, gsds: Sequence[float], rng: np.random.Generator,
     min_labelled: float = 0.0, tries: int = 50,
 ) -> Iterator[tuple[Pose, float, np.ndarray, np.ndarray]]:
     """Yield (pose, gsd, rgb, labels) per requested GSD, labels outside `region` set to IGNORE.
@@ -263,8 +242,7 @@ def render_samples(
                 break
         cap = world.capture(camera, pose)
         labels = cap.labels.copy()
-        inside = ground_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0],
-                             Rect(region.x0, region.y0, region.x1, region.y1))
+        inside = ground_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0], region)
         labels[~inside] = IGNORE
         yield pose, float(cap.gsd_m), cap.rgb, labels
 
@@ -315,7 +293,7 @@ def generate_dataset(
             if bands is not None and field.bands != bands:
                 raise ValueError(f"source {source.name}: bands {list(field.bands)} differ from the other sources' {list(bands)}")
             bands = field.bands
-            region = source.region(field) if source.region else Region.whole(field)
+            region = source.region(field) if source.region else field.rect
             if gsds is not None:
                 wanted = [float(gsds[i % len(gsds)]) for i in range(per_source)]
             else:

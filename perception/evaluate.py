@@ -75,7 +75,7 @@ def score_samples(
 
 def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto"):
     """Yield (field name, gsd, rgb, labels) renders of the held-out sources at the validation GSDs."""
-    from perception.dataset import VAL_GSDS_M, Region, default_sources, render_samples
+    from perception.dataset import VAL_GSDS_M, default_sources, render_samples
     from sim.core.camera import CameraModel
     from sim.world import World
 
@@ -84,7 +84,7 @@ def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, r
     sources = default_sources("val", None if include_real else [])
     for source in sources:
         field = source.load()
-        region = source.region(field) if source.region else Region.whole(field)
+        region = source.region(field) if source.region else field.rect
         gsds = [g for g in VAL_GSDS_M for _ in range(per_bin)]
         with World(field, renderer=renderer) as world:
             for _pose, gsd, rgb, labels in render_samples(world, field, region, camera, gsds, rng):

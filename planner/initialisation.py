@@ -21,7 +21,8 @@ import numpy as np
 
 from planner.altitudes import AltitudeLevels
 from sim.core.pose import Pose
-from planner.coverage import Rect, descent_plan, field_lawnmower
+from planner.coverage import descent_plan, field_lawnmower
+from sim.core.geometry import Rect
 
 ObserveFn = Callable[[list[Pose], float], tuple[float, float]]
 FORMAT_VERSION = 1

@@ -25,7 +25,8 @@ from perception.inference import Segmenter
 from perception.metrics import evaluate
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM, AltitudeLevels, altitude_levels
 from sim.core.pose import Pose
-from planner.coverage import Rect, descent_plan, field_lawnmower, footprint_rect
+from planner.coverage import descent_plan, field_lawnmower, footprint_rect
+from sim.core.geometry import Rect
 from planner.strategies import STRATEGY_NAMES, Strategy, make_strategy
 from sim.core.camera import CameraModel
 from sim.core.capture import Capture
@@ -251,7 +252,7 @@ class Mission:
         camera, h_max = cfg.camera, self.plan_altitude
         coverage = field_lawnmower(camera, field.width_m, field.height_m, h_max)
         route = [_Stop(w, "coverage") for w in coverage]
-        field_rect = Rect(0.0, 0.0, field.width_m, field.height_m)
+        field_rect = field.rect
         images: list[ImageRecord] = []
         descents: list[DescentRecord] = []
         fmap = FieldMap.for_field(field, cfg.map_cell_m)

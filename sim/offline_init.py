@@ -19,7 +19,8 @@ import numpy as np
 from perception.inference import Segmenter
 from planner.altitudes import AltitudeLevels
 from sim.core.pose import Pose
-from planner.coverage import Rect, field_lawnmower, footprint_rect
+from planner.coverage import field_lawnmower, footprint_rect
+from sim.core.geometry import Rect
 from planner.initialisation import InitialisationData, initialise
 from sim.core.io import atomic_path
 from sim.core.camera import CameraModel

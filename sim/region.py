@@ -13,7 +13,7 @@ import numpy as np
 
 from perception.field_map import FieldMap
 from perception.metrics import CLASSES_OF_INTEREST, SegmentationScores, confusion_matrix, scores_from_confusion
-from planner.coverage import Rect
+from sim.core.geometry import Rect
 from sim.core.capture import Capture
 from sim.core.field import Field
 
@@ -61,7 +61,7 @@ def observe_region(
     The inside mask is geometric (rect clipped to the field's extent), never taken from the
     ground truth, so the same function serves the mission, where sigma must not see labels.
     """
-    clipped = rect.intersection(Rect(0.0, 0.0, field.width_m, field.height_m))
+    clipped = rect.intersection(field.rect)
     if clipped is None:
         raise ValueError(f"region {rect} lies outside the field {field.name!r}")
     if len(captures) != len(predictions) or not captures:

@@ -4,8 +4,8 @@ import math
 import pytest
 
 from sim.core.pose import Pose
+from sim.core.geometry import Rect
 from planner.coverage import (
-    Rect,
     covered_fraction,
     descent_plan,
     field_lawnmower,

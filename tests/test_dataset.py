@@ -9,7 +9,6 @@ import pytest
 from perception.dataset import (
     MANIFEST,
     SUMMARY,
-    Region,
     Source,
     footprint_half_extents,
     generate_dataset,
@@ -18,7 +17,7 @@ from perception.dataset import (
     read_manifest,
     sample_pose,
 )
-from planner.coverage import Rect
+from sim.core.geometry import Rect
 from sim.core.camera import CameraModel, image_to_ground
 from sim.core.pose import Pose
 from sim.core.field import IGNORE, Field
@@ -27,7 +26,7 @@ from sim.region import ground_mask
 
 def test_sample_pose_footprint_inside_region():
     cam = CameraModel()
-    region = Region(0.0, 30.0, 0.0, 20.0)
+    region = Rect(0.0, 0.0, 30.0, 20.0)
     rng = np.random.default_rng(0)
     for gsd in (0.008, 0.02, 0.035):
         for _ in range(20):
@@ -40,7 +39,7 @@ def test_sample_pose_footprint_inside_region():
 
 def test_sample_pose_falls_back_when_region_too_small():
     cam = CameraModel()
-    region = Region(0.0, 7.0, 0.0, 9.0)
+    region = Rect(0.0, 0.0, 7.0, 9.0)
     pose = sample_pose(np.random.default_rng(1), cam, region, 0.035)
     assert region.x0 <= pose.x <= region.x1 and region.y0 <= pose.y <= region.y1
     assert max_gsd_for_region(cam, region) == pytest.approx(1.25 * 7.0 / 360)
@@ -51,7 +50,7 @@ def test_ground_mask_matches_projection():
     cam = CameraModel(image_width_px=40, image_height_px=30)
     pose = Pose(1.5, 1.0, 1.0, yaw=0.3)
     h = field.world_to_pixel_matrix() @ image_to_ground(cam, pose)
-    region = Region(1.5, 3.0, 0.0, 2.0)  # east half of the footprint
+    region = Rect(1.5, 0.0, 3.0, 2.0)  # east half of the footprint
     mask = ground_mask(field, h, 40, 30, Rect(region.x0, region.y0, region.x1, region.y1))
     g = image_to_ground(cam, pose)
     for (r, c) in [(0, 0), (15, 20), (29, 39), (5, 33)]:
@@ -77,7 +76,7 @@ def test_generator_writes_consistent_manifest(tmp_path):
     pytest.importorskip("sim.world")
     field = _tiny_field()
     cam = CameraModel(image_width_px=48, image_height_px=36)
-    src = Source("tiny", lambda: field, lambda f: Region(0.0, 3.0, 0.0, 3.0))
+    src = Source("tiny", lambda: field, lambda f: Rect(0.0, 0.0, 3.0, 3.0))
     manifest = generate_dataset(tmp_path, [src], 5, gsd_range=(0.01, 0.02), camera=cam, seed=3, progress=False)
     assert manifest == tmp_path / MANIFEST
     records = read_manifest(tmp_path)

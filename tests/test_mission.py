@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from planner.coverage import Rect
+from sim.core.geometry import Rect
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 from sim.core.capture import Capture

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field as dataclass_field
 
 import numpy as np
 
+from sim.core.geometry import Rect
+
 SOIL, CROP, WEED = 0, 1, 2
 IGNORE = 255
 CLASS_NAMES = {SOIL: "soil", CROP: "crop", WEED: "weed"}
@@ -50,6 +52,11 @@ class Field:
     @property
     def height_px(self) -> int:
         return int(self.rgb.shape[0])
+
+    @property
+    def rect(self) -> Rect:
+        """The field's extent on the ground, [0, width_m] x [0, height_m]."""
+        return Rect(0.0, 0.0, self.width_m, self.height_m)
 
     @property
     def width_m(self) -> float:
