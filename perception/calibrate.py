@@ -29,7 +29,7 @@ from perception.erfnet import ERFNet
 from perception.evaluate import gsd_bin
 from perception.metrics import iou_per_class, mean_iou
 from perception.weights import load_weights, save_weights
-from sim.core.field import IGNORE
+from sim.core.classes import IGNORE
 
 COARSE_GRID = tuple(float(v) for v in np.round(np.arange(-3.0, 1.0001, 0.25), 3))
 FINE_STEP = 0.05

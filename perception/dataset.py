@@ -33,7 +33,8 @@ from sim.core.io import read_json_object
 from sim.core.camera import CameraModel
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
-from sim.core.field import IGNORE, Field
+from sim.core.field import Field
+from sim.core.classes import IGNORE
 from sim.region import ground_mask
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

@@ -21,7 +21,9 @@ import math
 import cv2
 import numpy as np
 
-from perception.metrics import UNOBSERVED, SegmentationScores, confusion_matrix, scores_from_confusion
+from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
+
+from sim.core.classes import UNOBSERVED
 from sim.core.field import Field
 
 _OUTSIDE = 255  # border value of the warp: cell centre outside the image

@@ -16,11 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
-from sim.core.field import CROP, IGNORE, SOIL, WEED
+from sim.core.classes import CLASSES_OF_INTEREST, IGNORE
 
-ALL_CLASSES: tuple[int, ...] = (SOIL, CROP, WEED)
-CLASSES_OF_INTEREST: tuple[int, ...] = (CROP, WEED)
-UNOBSERVED = 254
 
 
 def semantic_ratio(pred: np.ndarray, classes: Sequence[int] = CLASSES_OF_INTEREST) -> float:

@@ -40,7 +40,8 @@ from perception.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
 from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
 from sim.core.io import atomic_path
-from sim.core.field import IGNORE, RGB_BANDS, WEED
+from sim.core.field import RGB_BANDS
+from sim.core.classes import IGNORE, WEED
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

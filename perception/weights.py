@@ -7,7 +7,6 @@ validation mIoU per GSD bin and the parameter count.  Nothing git-specific is st
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -15,7 +14,7 @@ from typing import Any
 import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
-from sim.core.io import atomic_path, finite_or_none, json_default, read_json_object
+from sim.core.io import atomic_path, read_json_object, to_json
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_WEIGHTS = REPO_ROOT / "assets" / "erfnet_weights.pt"
@@ -74,7 +73,7 @@ def save_weights(model: ERFNet, path: str | Path, metadata: dict[str, Any]) -> P
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
     with atomic_path(metadata_path(path)) as tmp:
-        tmp.write_text(json.dumps(finite_or_none(meta), indent=2, allow_nan=False, default=json_default) + "\n")
+        tmp.write_text(to_json(meta))
     return path
 
 

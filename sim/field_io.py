@@ -17,21 +17,19 @@ large to hold is refused with a clear error instead of exhausting memory.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
-import shutil
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from sim.core.io import read_json_object
-from sim.core.field import CLASS_NAMES, CROP, IGNORE, RGB_BANDS, SOIL, WEED, Field
+from sim.core.io import atomic_dir, read_json_object, to_json
+from sim.core.field import RGB_BANDS, Field
+from sim.core.classes import CLASS_NAMES, CROP, IGNORE, SOIL, WEED
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
 # flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.
@@ -260,10 +258,7 @@ def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False,
     folder = Path(folder)
     if folder.exists() and not overwrite:
         raise FileExistsError(f"field folder already exists: {folder} (pass overwrite=True to replace it)")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
-    old = None
-    try:
+    with atomic_dir(folder) as tmp:
         meta = {
             "name": field.name, "width_px": field.width_px, "height_px": field.height_px,
             "size_m": [field.width_m, field.height_m], "gsd_m": field.gsd_m,
@@ -275,16 +270,7 @@ def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False,
             raise OSError(f"could not write {tmp / 'rgb.png'}")
         if not cv2.imwrite(str(tmp / "labels.png"), field.labels, params):
             raise OSError(f"could not write {tmp / 'labels.png'}")
-        (tmp / "field.json").write_text(json.dumps(meta, indent=2) + "\n")
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old-{os.getpid()}")
-            os.replace(folder, old)
-        os.replace(tmp, folder)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and old.exists():
-            shutil.rmtree(old, ignore_errors=True)
+        (tmp / "field.json").write_text(to_json(meta))
     return folder
 
 

@@ -3,7 +3,7 @@
     python -m sim.field_preview --out /tmp/compare.png [--seed 0] [--real ../shared/fields/potato-north]
 
 Top: a real-field crop resampled to the procedural GSD beside a procedural crop of the same
-metres; bottom: the same at a closer zoom, with the label maps under each (black soil, green crop,
+metres; bottom: the same at a closer zoom, with the label maps under each (the project's label colours: brown soil, green crop,
 red weed).  For judging the looks by eye; nothing depends on it.
 """
 from __future__ import annotations
@@ -14,13 +14,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from sim.core.classes import colourise
 from sim.core.field import Field
 from sim.procedural_field import class_fractions, generate_field
 
-_LABEL_COLOURS = np.zeros((256, 3), np.uint8)
-_LABEL_COLOURS[1] = (0, 200, 0)
-_LABEL_COLOURS[2] = (230, 0, 0)
-_LABEL_COLOURS[255] = (80, 80, 80)
 
 
 def _crop_m(field: Field, x0_m: float, y0_m: float, w_m: float, h_m: float, gsd_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -49,7 +46,7 @@ def compare_image(real: Field | None, synth: Field, w_m: float = 6.0, h_m: float
             if scale < 1.0:  # show the close-up magnified so single leaves are visible
                 rgb = cv2.resize(rgb, None, fx=1 / scale, fy=1 / scale, interpolation=cv2.INTER_NEAREST)
                 lab = cv2.resize(lab, None, fx=1 / scale, fy=1 / scale, interpolation=cv2.INTER_NEAREST)
-            row.append(np.vstack([rgb, _LABEL_COLOURS[lab]]))
+            row.append(np.vstack([rgb, colourise(lab)]))
         hmax = max(p.shape[0] for p in row)
         row = [np.pad(p, ((0, hmax - p.shape[0]), (0, 8), (0, 0)), constant_values=255) for p in row]
         panels.append(np.hstack(row))

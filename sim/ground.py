@@ -22,9 +22,7 @@ lands on the north edge, i.e. field row 0 at y = height_m.
 """
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +31,8 @@ import numpy as np
 import pybullet as p
 
 from sim.core.field import Field
+from sim.core.io import atomic_path
+from sim.core.io import cache_dir as core_cache_dir
 
 MAX_TILE_PX = 4096
 OVERVIEW_TEXTURE_PX = 512  # level bound before any capture: longest tile side at most this
@@ -52,14 +52,6 @@ vn 0 0 1
 f 1/1/1 2/2/1 3/3/1
 f 1/1/1 3/3/1 4/4/1
 """
-
-
-def default_cache_dir() -> Path:
-    """$UAVSIM_CACHE if set, else <repo>/cache (git-ignored)."""
-    env = os.environ.get("UAVSIM_CACHE")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[1] / "cache"
 
 
 @dataclass(frozen=True)
@@ -213,13 +205,6 @@ def overview_level(tile: TileSpec) -> int:
     return int(math.ceil(math.log2(longest / OVERVIEW_TEXTURE_PX)))
 
 
-def field_digest(rgb: np.ndarray) -> str:
-    """Content hash of an RGB raster (shape included); keys the on-disk texture cache."""
-    h = hashlib.sha1(f"{rgb.shape}|{rgb.dtype}".encode())
-    h.update(np.ascontiguousarray(rgb))
-    return h.hexdigest()[:20]
-
-
 def make_level_image(padded: np.ndarray, level: int) -> np.ndarray:
     """Area-averaged (cv2.INTER_AREA) copy of a padded full-resolution tile texture at `level`."""
     h, w = padded.shape[:2]
@@ -230,11 +215,10 @@ def make_level_image(padded: np.ndarray, level: int) -> np.ndarray:
 
 
 def _write_atomic_bmp(path: Path, rgb: np.ndarray) -> None:
-    """Write an RGB image as BMP via a temporary name so concurrent readers never see half a file."""
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.bmp")
-    if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write texture {tmp}")
-    os.replace(tmp, path)
+    """Write an RGB image as BMP atomically, so concurrent readers never see half a file."""
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"could not write texture {tmp}")
 
 
 class TextureCache:
@@ -243,9 +227,8 @@ class TextureCache:
     def __init__(self, field: Field, cache_dir: Path | None = None, max_tile_px: int = MAX_TILE_PX) -> None:
         self.field = field
         self.max_tile_px = int(max_tile_px)
-        root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-        self.root = root / "ground"
-        self.dir = self.root / f"{field_digest(field.rgb)}_{field.width_px}x{field.height_px}"
+        self.root = core_cache_dir(cache_dir) / "ground"
+        self.dir = self.root / f"{field.digest}_{field.width_px}x{field.height_px}"
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -262,9 +245,8 @@ class TextureCache:
         text = _QUAD_OBJ.format(w=w_m, h=h_m, u0=u0, v0=v0, u1=u1, v1=v1)
         path = self.dir / f"t{self.max_tile_px}_r{tile.row}_c{tile.col}_g{self.field.gsd_m!r}.obj"
         if not path.exists() or path.read_text() != text:
-            tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
-            tmp.write_text(text)
-            os.replace(tmp, path)
+            with atomic_path(path) as tmp:
+                tmp.write_text(text)
         return path
 
     def path(self, tile: TileSpec, level: int) -> Path:

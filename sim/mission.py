@@ -30,7 +30,8 @@ from sim.core.geometry import Rect
 from planner.strategies import STRATEGY_NAMES, Strategy, make_strategy
 from sim.core.camera import CameraModel
 from sim.core.capture import Capture
-from sim.core.field import CLASS_NAMES, Field
+from sim.core.field import Field
+from sim.core.classes import CLASS_NAMES
 from sim.field_io import resolve_field
 from sim.flight import FlightDiverged, FlightSim, LegResult
 from sim.offline_init import check_has_ground_truth, initialisation_data

@@ -8,8 +8,6 @@ planner.initialisation.  The result is cached per (init field, weights, camera, 
 """
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
@@ -22,37 +20,30 @@ from sim.core.pose import Pose
 from planner.coverage import field_lawnmower, footprint_rect
 from sim.core.geometry import Rect
 from planner.initialisation import InitialisationData, initialise
-from sim.core.io import atomic_path
+from sim.core.io import array_digest, atomic_path, content_key, file_digest
+from sim.core.io import cache_dir as core_cache_dir
 from sim.core.camera import CameraModel
-from sim.core.field import IGNORE, Field
-from sim.ground import default_cache_dir, field_digest
+from sim.core.field import Field
+from sim.core.classes import IGNORE
 from sim.region import observe_region
 from sim.world import World
 
 CACHE_VERSION = 1
 
 
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def cache_key(field: Field, weights_id: str, camera: CameraModel, levels: AltitudeLevels, renderer: str) -> str:
     """Hash of everything the initialisation data depends on."""
     payload = {
         "version": CACHE_VERSION,
-        "field_rgb": field_digest(field.rgb),
-        "field_labels": hashlib.sha1(np.ascontiguousarray(field.labels)).hexdigest()[:20],
+        "field_rgb": field.digest,
+        "field_labels": array_digest(field.labels),
         "gsd_m": field.gsd_m,
         "weights": weights_id,
         "camera": asdict(camera),
         "levels_cm": list(levels.gsd_cm),
         "renderer": renderer,
     }
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    return content_key(payload)
 
 
 def check_has_ground_truth(field: Field, role: str) -> None:
@@ -95,12 +86,12 @@ def initialisation_data(
 ) -> tuple[InitialisationData, bool]:
     """(data, from_cache): the O and I sets of `field`, computed once and cached on disk."""
     check_has_ground_truth(field, "init field")
-    weights_id = file_sha256(segmenter.weights_path) if segmenter.weights_path else "in-memory"
+    weights_id = file_digest(segmenter.weights_path) if segmenter.weights_path else "in-memory"
     camera = levels.camera
     plan = field_lawnmower(camera, field.width_m, field.height_m, levels.h_max)
     world = World(field, renderer=renderer, cache_dir=cache_dir)
     key = cache_key(field, weights_id, camera, levels, world.renderer)
-    cache_file = Path(cache_dir or default_cache_dir()) / "init" / f"{field.name}-{key}.json"
+    cache_file = core_cache_dir(cache_dir) / "init" / f"{field.name}-{key}.json"
     with world:
         if cache_file.is_file():
             try:

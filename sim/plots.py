@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sim.core.io import atomic_path  # noqa: E402
-from sim.video import colourise  # noqa: E402
+from sim.core.classes import colourise  # noqa: E402
 
 
 def plot_trajectory(

@@ -18,11 +18,8 @@ drawn last there.  Generation is deterministic in (seed, size, GSD, FieldConfig,
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-import os
-import shutil
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -31,7 +28,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.core.field import CLASS_NAMES, CROP, SOIL, WEED, Field
+from sim.core.field import Field
+from sim.core.io import atomic_dir, content_key
+from sim.core.io import cache_dir as core_cache_dir
+
+from sim.core.classes import CLASS_NAMES, CROP, SOIL, WEED
 
 GENERATOR_VERSION = 1
 DEFAULT_WIDTH_M = 60.0
@@ -694,17 +695,10 @@ def generate_field(
     )
 
 
-def default_cache_dir() -> Path:
-    """UAVSIM_CACHE when set, else <repo>/cache."""
-    env = os.environ.get("UAVSIM_CACHE")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / "cache"
-
-
 def cache_key(seed: int, width_m: float, height_m: float, gsd_m: float, config: FieldConfig | None = None) -> str:
     """Stable key of a generated field: generator version + every parameter."""
     payload = {"v": GENERATOR_VERSION, "seed": int(seed), "w": float(width_m), "h": float(height_m), "gsd": float(gsd_m), "cfg": asdict(config or FieldConfig())}
-    digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
-    return f"procedural-v{GENERATOR_VERSION}-s{int(seed)}-{digest}"
+    return f"procedural-v{GENERATOR_VERSION}-s{int(seed)}-{content_key(payload, 16)}"
 
 
 def load_or_generate(
@@ -712,8 +706,7 @@ def load_or_generate(
     gsd_m: float = DEFAULT_GSD_M, cache_dir: str | Path | None = None, config: FieldConfig | None = None,
 ) -> Field:
     """The generated field from the disk cache (uncompressed .npy), generating it on a miss."""
-    base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    folder = base / "fields" / cache_key(seed, width_m, height_m, gsd_m, config)
+    folder = core_cache_dir(cache_dir) / "fields" / cache_key(seed, width_m, height_m, gsd_m, config)
     meta_path = folder / "meta.json"
     if meta_path.is_file():
         try:
@@ -730,24 +723,15 @@ def load_or_generate(
 
 
 def _write_cache(folder: Path, field: Field) -> None:
-    """Write the entry into a temporary folder beside it, then rename it into place."""
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-    try:
+    """Write the entry as a whole (a temporary folder renamed into place); a damaged entry is
+    replaced, and a concurrent writer that finished first keeps its (identical) entry."""
+    replace = folder.exists()
+    with atomic_dir(folder, replace=replace) as tmp:
         np.save(tmp / "rgb.npy", field.rgb)
         np.save(tmp / "labels.npy", field.labels)
         meta = {"name": field.name, "gsd_m": field.gsd_m, "classes": {str(k): v for k, v in field.classes.items()},
                 "source": field.source, "license": field.license, "generator_version": GENERATOR_VERSION}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-        if folder.exists():
-            shutil.rmtree(folder, ignore_errors=True)
-        try:
-            os.replace(tmp, folder)
-        except OSError:  # another process won the race: its entry is as good as ours
-            pass
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def class_fractions(labels: np.ndarray) -> dict[str, float]:

@@ -12,7 +12,8 @@ from typing import Sequence
 import numpy as np
 
 from perception.field_map import FieldMap
-from perception.metrics import CLASSES_OF_INTEREST, SegmentationScores, confusion_matrix, scores_from_confusion
+from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
+from sim.core.classes import CLASSES_OF_INTEREST
 from sim.core.geometry import Rect
 from sim.core.capture import Capture
 from sim.core.field import Field

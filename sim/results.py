@@ -10,7 +10,7 @@ import numpy as np
 from sim.core.io import write_json_atomic
 from sim.mission import ImageRecord, MissionResult, images_per_gsd
 from sim.plots import plot_map, plot_trajectory
-from sim.video import label_thumbnail
+from sim.core.classes import label_thumbnail
 
 RESULTS_FILE = "results.json"
 

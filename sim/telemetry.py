@@ -97,15 +97,17 @@ class Telemetry:
         arrays = self.arrays()
         arrays["rate_hz"] = np.array(self.rate_hz)
         arrays["phase_names"] = np.array(PHASES)
-        return _atomic_write(Path(path), lambda f: np.savez(f, **arrays), binary=True)
+        with atomic_path(_existing_folder(path)) as tmp:
+            np.savez(tmp, **arrays)
+        return Path(path)
 
     def save_csv(self, path: str | Path) -> Path:
         """Write one row per sample with a header of COLUMNS, atomically."""
         tab = self.table()
         fmt = ["%.6f"] + ["%.6g"] * (len(COLUMNS) - 3) + ["%d", "%d"]
-        return _atomic_write(Path(path), lambda f: np.savetxt(f, tab, fmt=fmt, delimiter=",",
-                                                              header=",".join(COLUMNS), comments=""),
-                             binary=False)
+        with atomic_path(_existing_folder(path)) as tmp:
+            np.savetxt(tmp, tab, fmt=fmt, delimiter=",", header=",".join(COLUMNS), comments="")
+        return Path(path)
 
 
 def load_npz(path: str | Path) -> dict[str, np.ndarray]:
@@ -117,11 +119,9 @@ def load_npz(path: str | Path) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
-def _atomic_write(path: Path, write, binary: bool) -> Path:
-    """Write through sim.core.io.atomic_path into an existing folder (a missing folder is an error)."""
+def _existing_folder(path: str | Path) -> Path:
+    """`path`, refusing a folder that does not exist (a typo must not scatter telemetry around)."""
+    path = Path(path)
     if not path.parent.is_dir():
         raise FileNotFoundError(f"folder for telemetry file does not exist: {path.parent}")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb" if binary else "w") as f:
-            write(f)
     return path

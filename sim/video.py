@@ -9,27 +9,6 @@ import numpy as np
 
 from sim.core.io import atomic_path
 
-LABEL_COLOURS = np.array(
-    [[120, 84, 60], [40, 190, 40], [230, 40, 40]] + [[0, 0, 0]] * 251 + [[70, 70, 70]] * 2, dtype=np.uint8
-)
-"""RGB colour per label: soil brown, crop green, weed red; 254 (never observed, see
-perception.metrics.UNOBSERVED) and 255 (ignore / outside the field) grey."""
-
-
-def colourise(labels: np.ndarray) -> np.ndarray:
-    """H x W uint8 labels -> H x W x 3 RGB for display."""
-    return LABEL_COLOURS[labels]
-
-
-def label_thumbnail(labels: np.ndarray, max_width: int, max_height: int) -> tuple[np.ndarray, int]:
-    """(nearest-neighbour thumbnail, stride) of a label raster within max_width x max_height.
-
-    Sampling, not averaging, keeps class labels unblended.
-    """
-    step = max(1, int(np.ceil(max(labels.shape[1] / max_width, labels.shape[0] / max_height))))
-    return labels[step // 2::step, step // 2::step], step
-
-
 class VideoWriter:
     """Writes RGB frames to an H.264 mp4; the file appears only when close() succeeds."""
 

@@ -20,7 +20,8 @@ from perception.dataset import (
 from sim.core.geometry import Rect
 from sim.core.camera import CameraModel, image_to_ground
 from sim.core.pose import Pose
-from sim.core.field import IGNORE, Field
+from sim.core.field import Field
+from sim.core.classes import IGNORE
 from sim.region import ground_mask
 
 

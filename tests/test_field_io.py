@@ -10,7 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from sim.core.field import CROP, IGNORE, SOIL, WEED, Field
+from sim.core.field import Field
+
+from sim.core.classes import CROP, IGNORE, SOIL, WEED
 from sim.field_io import (
     DEFAULT_FIELD_SPEC,
     WEEDMAP_DEFAULT_GSD_M,

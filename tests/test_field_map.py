@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from perception.field_map import FieldMap, cell_from_image, footprint_bbox
-from perception.metrics import UNOBSERVED
+from sim.core.classes import UNOBSERVED
 from sim.core.camera import CameraModel, image_to_ground
 from sim.core.pose import Pose
 from sim.core.field import Field

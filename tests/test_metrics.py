@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from sim.core.classes import UNOBSERVED
 from perception.metrics import (
-    UNOBSERVED,
     confusion_matrix,
     evaluate,
     iou_per_class,

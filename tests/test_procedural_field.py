@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.core.field import CROP, SOIL, WEED
+from sim.core.classes import CROP, SOIL, WEED
 from sim.procedural_field import (
     FieldConfig,
     cache_key,

@@ -14,9 +14,9 @@ import sim.render as render
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 from sim.core.field import Field
+from sim.core.io import array_digest
 from sim.ground import (
     TextureCache,
-    field_digest,
     level_shape,
     lod_level,
     make_level_image,
@@ -128,7 +128,7 @@ def test_level_images_are_area_averages_and_cached(tmp_path):
     assert TextureCache(field, tmp_path, max_tile_px=64).path(tile, 1).stat().st_mtime_ns == mtime  # reused
     other = rgb.copy()
     other[0, 0, 0] ^= 1
-    assert field_digest(other) != field_digest(rgb)
+    assert array_digest(other) != array_digest(rgb)
 
 
 # ---------------------------------------------------------------- renderer selection

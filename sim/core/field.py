@@ -7,14 +7,14 @@ Field pixel coordinates are continuous, like image pixels: (u, v) with the centr
 from __future__ import annotations
 
 from dataclasses import dataclass, field as dataclass_field
+from functools import cached_property
 
 import numpy as np
 
+from sim.core.classes import CLASS_NAMES
 from sim.core.geometry import Rect
+from sim.core.io import array_digest
 
-SOIL, CROP, WEED = 0, 1, 2
-IGNORE = 255
-CLASS_NAMES = {SOIL: "soil", CROP: "crop", WEED: "weed"}
 RGB_BANDS: tuple[str, ...] = ("red", "green", "blue")
 """What the three image channels hold, in order; a CIR composite is ("nir", "red", "green")."""
 
@@ -52,6 +52,11 @@ class Field:
     @property
     def height_px(self) -> int:
         return int(self.rgb.shape[0])
+
+    @cached_property
+    def digest(self) -> str:
+        """Content hash of the image raster, computed once (keys texture and initialisation caches)."""
+        return array_digest(self.rgb)
 
     @property
     def rect(self) -> Rect:
