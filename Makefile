@@ -10,6 +10,8 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 RUN_OUT ?= runs/default
+# generated fields, textures and initialisations stay in the checkout (git-ignored)
+export UAVSIM_CACHE ?= $(CURDIR)/cache
 
 .PHONY: setup run test bench clean-cache
 
