@@ -122,7 +122,7 @@ def max_gsd_for_region(camera: CameraModel, region: Rect, overhang: float = 1.25
 
 def procedural_source(seed: int, size_m: tuple[float, float] = PROCEDURAL_SIZE_M, gsd_m: float = 0.005) -> Source:
     def load() -> Field:
-        from sim.procedural_field import load_or_generate
+        from sim.world.procedural import load_or_generate
 
         return load_or_generate(seed, size_m[0], size_m[1], gsd_m=gsd_m)
 
@@ -135,7 +135,7 @@ def folder_source(path: Path, part: str) -> Source:
         raise ValueError(f"part must be 'train', 'holdout' or 'whole', got {part!r}")
 
     def load() -> Field:
-        from sim.field_io import load_field_folder
+        from sim.world.field_io import load_field_folder
 
         return load_field_folder(path)
 
@@ -167,7 +167,7 @@ def weedmap_source(name: str, part: str, root: Path = SHARED_FIELDS) -> Source:
     path = Path(root) / name
 
     def load() -> Field:
-        from sim.field_io import load_field_folder
+        from sim.world.field_io import load_field_folder
 
         return load_field_folder(path)
 
@@ -267,7 +267,7 @@ def generate_dataset(
     time_budget_s: stop cleanly (a complete, consistent manifest) once exceeded, sharing the
     budget equally between the sources.
     """
-    from sim.world import World
+    from sim.world.world import World
 
     if per_source < 1:
         raise ValueError(f"per_source must be >= 1, got {per_source}")

@@ -77,7 +77,7 @@ def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, r
     """Yield (field name, gsd, rgb, labels) renders of the held-out sources at the validation GSDs."""
     from perception.dataset import VAL_GSDS_M, default_sources, render_samples
     from sim.core.camera import CameraModel
-    from sim.world import World
+    from sim.world.world import World
 
     rng = np.random.default_rng(seed)
     camera = CameraModel()

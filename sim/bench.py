@@ -32,14 +32,14 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     field = None
     if "fields" not in skip:
-        from sim.procedural_field import benchmark_fields
+        from sim.world.procedural import benchmark_fields
 
         part = benchmark_fields()
         results.update(part)
         print(f"fields: {part}", file=sys.stderr)
     if "render" not in skip:
-        from sim.field_io import DEFAULT_FIELD_SPEC, resolve_field
-        from sim.world import benchmark_render
+        from sim.world.field_io import DEFAULT_FIELD_SPEC, resolve_field
+        from sim.world.world import benchmark_render
 
         field = resolve_field(DEFAULT_FIELD_SPEC)  # the default field, as a mission renders it
         part = benchmark_render(field)

@@ -16,7 +16,7 @@ import numpy as np
 
 from sim.core.classes import colourise
 from sim.core.field import Field
-from sim.procedural_field import class_fractions, generate_field
+from sim.world.procedural import class_fractions, generate_field
 
 
 
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--size", default="12x8", help="procedural field size WxH in metres")
     p.add_argument("--real", type=Path, default=Path(__file__).resolve().parents[2] / "shared/fields/potato-north")
     args = p.parse_args(argv)
-    from sim.field_io import load_field_folder
+    from sim.world.field_io import load_field_folder
 
     real = load_field_folder(args.real) if (args.real / "field.json").is_file() else None
     w_m, h_m = (float(s) for s in args.size.lower().split("x"))

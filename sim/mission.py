@@ -1,7 +1,7 @@
 """The mission: fly the plan, capture and segment at every stop, fuse the map, decide, insert descents.
 
 Data path, one stage per module:
-field (sim.field_io) -> world (sim.world) -> capture -> segmentation (perception.inference)
+field (sim.world.field_io) -> world (sim.world.world) -> capture -> segmentation (perception.inference)
 -> field map (perception.field_map) -> decision (planner.strategies) -> plan (planner.coverage)
 -> trajectory + flight (sim.flight) -> next capture.
 
@@ -32,12 +32,12 @@ from sim.core.camera import CameraModel
 from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.core.classes import CLASS_NAMES
-from sim.field_io import resolve_field
+from sim.world.field_io import resolve_field
 from sim.flight import FlightDiverged, FlightSim, LegResult
 from sim.offline_init import check_has_ground_truth, initialisation_data
 from sim.region import map_scores_in, observe_region
 from sim.trajectory import Leg, TrajectoryLimits
-from sim.world import World
+from sim.world.world import World
 
 DEFAULT_INIT_FIELD_SPEC = "synthetic:1:30x20"
 NOMINAL_COMPUTE_S = 0.1

@@ -26,7 +26,7 @@ from sim.core.camera import CameraModel
 from sim.core.field import Field
 from sim.core.classes import IGNORE
 from sim.region import observe_region
-from sim.world import World
+from sim.world.world import World
 
 CACHE_VERSION = 1
 

@@ -74,7 +74,7 @@ def _tiny_field() -> Field:
 
 
 def test_generator_writes_consistent_manifest(tmp_path):
-    pytest.importorskip("sim.world")
+    pytest.importorskip("sim.world.world")
     field = _tiny_field()
     cam = CameraModel(image_width_px=48, image_height_px=36)
     src = Source("tiny", lambda: field, lambda f: Rect(0.0, 0.0, 3.0, 3.0))
@@ -110,7 +110,7 @@ def test_read_manifest_errors(tmp_path):
 
 def test_training_smoke_run_writes_loadable_weights(tmp_path):
     """Two steps of perception.train on a tiny render set: checkpoint, resume and weights + metadata."""
-    pytest.importorskip("sim.world")
+    pytest.importorskip("sim.world.world")
     from perception.train import enet_class_weights, main, poly_lr
     from perception.weights import load_weights
 
@@ -154,7 +154,7 @@ def test_focused_crop_contains_the_focus_class():
 
 
 def test_training_from_init_weights_keeps_lineage_and_normalisation(tmp_path):
-    pytest.importorskip("sim.world")
+    pytest.importorskip("sim.world.world")
     import torch
 
     from perception.train import main

@@ -13,7 +13,7 @@ import pytest
 from sim.core.field import Field
 
 from sim.core.classes import CROP, IGNORE, SOIL, WEED
-from sim.field_io import (
+from sim.world.field_io import (
     DEFAULT_FIELD_SPEC,
     WEEDMAP_DEFAULT_GSD_M,
     check_image_fits,

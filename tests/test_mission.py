@@ -14,7 +14,7 @@ from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.mission import MissionConfig, descent_time_s
 from sim.region import observe_region, pixels_inside
-from sim.render import image_to_field_matrix
+from sim.world.render import image_to_field_matrix
 from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
 from sim.trajectory import TrajectoryLimits
 
@@ -119,7 +119,7 @@ def test_unreadable_weights_and_missing_field_exit_non_zero(tmp_path, capsys):
 
 
 def test_init_field_without_labels_is_refused(tmp_path, capsys):
-    from sim.field_io import save_field_folder
+    from sim.world.field_io import save_field_folder
 
     rgb = np.full((200, 300, 3), 90, np.uint8)
     folder = save_field_folder(Field("unlabelled", rgb, np.full((200, 300), 255, np.uint8), 0.01), tmp_path / "unl")

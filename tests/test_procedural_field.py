@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sim.core.classes import CROP, SOIL, WEED
-from sim.procedural_field import (
+from sim.world.procedural import (
     FieldConfig,
     cache_key,
     class_fractions,
@@ -122,7 +122,7 @@ def test_cache_round_trip(tmp_path, small, monkeypatch) -> None:
     assert len(entries) == 1 and (entries[0] / "rgb.npy").is_file() and (entries[0] / "labels.npy").is_file()
 
     # the second call must come from the cache, not from the generator
-    import sim.procedural_field as pf
+    import sim.world.procedural as pf
 
     def boom(*args, **kwargs):
         raise AssertionError("generator called on a cache hit")

@@ -10,12 +10,12 @@ import numpy as np
 import pybullet as p
 import pytest
 
-import sim.render as render
+import sim.world.render as render
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.core.io import array_digest
-from sim.ground import (
+from sim.world.ground import (
     TextureCache,
     level_shape,
     lod_level,
@@ -26,8 +26,8 @@ from sim.ground import (
     texture_layout,
     tile_grid,
 )
-from sim.render import to_cv2_inverse_map, world_to_image
-from sim.world import World
+from sim.world.render import to_cv2_inverse_map, world_to_image
+from sim.world.world import World
 
 SHARED_FIELD = Path(__file__).resolve().parents[2] / "shared/fields/potato-north"
 SMALL_CAM = CameraModel(image_width_px=160, image_height_px=120)  # focal 183.33 px

@@ -14,15 +14,15 @@ from sim.core.camera import CameraModel, ground_footprint_polygon
 from sim.core.pose import Pose
 from sim.core.capture import Capture
 from sim.core.field import Field
-from sim.ground import MAX_TILE_PX, Ground
-from sim.render import image_to_field_matrix, load_renderer, render_rgb, warp_labels
+from sim.world.ground import MAX_TILE_PX, Ground
+from sim.world.render import image_to_field_matrix, load_renderer, render_rgb, warp_labels
 
 
 class World:
     """A DIRECT PyBullet client with the field as ground; the flight stage loads the vehicle into `client`.
 
     renderer: "auto" (EGL if it loads, else TinyRenderer with a warning), "egl" or "tiny".
-    lod: bind per-capture LOD textures (None = on for both renderers; see sim.ground).
+    lod: bind per-capture LOD textures (None = on for both renderers; see sim.world.ground).
     """
 
     def __init__(

@@ -4,7 +4,7 @@ Two renderers:
 - "egl": PyBullet's EGL plugin (OpenGL, headless; here Mesa llvmpipe).  Hardware texture
   filtering with mipmaps.
 - "tiny": PyBullet's built-in TinyRenderer (CPU).  Nearest-neighbour texture sampling without
-  mipmaps (hence the LOD textures in sim.ground), and it samples each pixel at its corner
+  mipmaps (hence the LOD textures in sim.world.ground), and it samples each pixel at its corner
   (u - 0.5, v + 0.5) instead of its centre; measured on a coordinate-coded texture, this
   is corrected exactly by shifting the projection's principal point by (-0.5, +0.5) px.
 

@@ -253,8 +253,12 @@ def _parse_classes(value: object, meta_path: Path) -> dict:
         raise ValueError(f"{meta_path}: class ids must be integers, got {list(value)}") from None
 
 
-def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False, extra_meta: dict | None = None) -> Path:
-    """Write `field` as a field folder (rgb.png lossless), atomically: temp folder, then rename."""
+def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False, extra_meta: dict | None = None,
+                      extra_files: dict[str, str] | None = None) -> Path:
+    """Write `field` as a field folder (rgb.png lossless), atomically: temp folder, then rename.
+
+    extra_meta: more field.json keys; extra_files: more text files by name (e.g. a LICENSE).
+    """
     folder = Path(folder)
     if folder.exists() and not overwrite:
         raise FileExistsError(f"field folder already exists: {folder} (pass overwrite=True to replace it)")
@@ -271,6 +275,8 @@ def save_field_folder(field: Field, folder: str | Path, overwrite: bool = False,
         if not cv2.imwrite(str(tmp / "labels.png"), field.labels, params):
             raise OSError(f"could not write {tmp / 'labels.png'}")
         (tmp / "field.json").write_text(to_json(meta))
+        for name, text in (extra_files or {}).items():
+            (tmp / name).write_text(text)
     return folder
 
 
@@ -407,7 +413,7 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
         m = _SYNTH.match(spec)
         if not m:
             raise ValueError(f"bad synthetic field spec {spec!r}: expected 'synthetic:SEED' or 'synthetic:SEED:WxH' (metres, e.g. synthetic:7:30x20)")
-        from sim.procedural_field import DEFAULT_HEIGHT_M, DEFAULT_WIDTH_M, load_or_generate
+        from sim.world.procedural import DEFAULT_HEIGHT_M, DEFAULT_WIDTH_M, load_or_generate
 
         seed = int(m.group(1))
         w = float(m.group(2)) if m.group(2) else DEFAULT_WIDTH_M
