@@ -29,7 +29,6 @@ a long wait on the ground cannot freeze it.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -345,54 +344,3 @@ class FlightSim:
         self.physics_steps = k
         self.telemetry.record(k * self.dt_s, pos, quat, vel, rp, rv, self.vehicle.thrusts, err, phase, leg_index)
         self._diverge(reason)
-
-
-def lawnmower(nx: int, ny: int, spacing_m: float, altitude_m: float, origin=(0.0, 0.0)) -> list[Pose]:
-    """Boustrophedon grid of nx x ny waypoints (rows along x, alternating direction)."""
-    if nx < 1 or ny < 1 or not (spacing_m > 0) or not (altitude_m > 0):
-        raise ValueError(f"lawnmower needs nx, ny >= 1 and spacing, altitude > 0, got {nx}, {ny}, "
-                         f"{spacing_m}, {altitude_m}")
-    out = []
-    for j in range(ny):
-        cols = range(nx) if j % 2 == 0 else range(nx - 1, -1, -1)
-        for i in cols:
-            out.append(Pose(origin[0] + i * spacing_m, origin[1] + j * spacing_m, altitude_m))
-    return out
-
-
-def benchmark_flight(nx: int = 10, ny: int = 10, spacing_m: float = 5.0, altitude_m: float = 10.0) -> dict:
-    """Fly a lawnmower (default 100 waypoints, 5 m apart, 10 m altitude) and time it.
-
-    Returns physics_steps_per_s (wall), flight_rtf (simulated s per wall s),
-    physics_steps_per_cpu_s (per second of this process's CPU time), the step count,
-    simulated and wall seconds, tracking statistics and the flown-vs-Ruckig margins.
-    """
-    sim = FlightSim(home=(0.0, 0.0))
-    try:
-        wps = lawnmower(nx, ny, spacing_m, altitude_m)
-        t_wall, t_cpu = time.perf_counter(), time.process_time()
-        results = [sim.fly_to(wp) for wp in wps]
-        wall = time.perf_counter() - t_wall
-        cpu = time.process_time() - t_cpu
-        stats = sim.telemetry.tracking_stats("flight")
-        margins = [r.flown_s - r.ruckig_duration_s for r in results]
-        return {
-            "waypoints": len(wps),
-            "physics_steps": sim.physics_steps,
-            "sim_s": sim.time_s,
-            "wall_s": wall,
-            "physics_steps_per_s": sim.physics_steps / wall,
-            "flight_rtf": sim.time_s / wall,
-            # CPU time of this process: what the loop costs when other work shares the cores.
-            "physics_steps_per_cpu_s": sim.physics_steps / cpu if cpu > 0 else float("nan"),
-            "tracking_median_m": stats["median_m"],
-            "tracking_p95_m": stats["p95_m"],
-            "tracking_max_m": sim.max_tracking_error_m,
-            "settle_margin_mean_s": sum(margins) / len(margins),
-            "settle_margin_max_s": max(margins),
-            "ruckig_total_s": sum(r.ruckig_duration_s for r in results),
-            "analytic_total_s": sum(r.analytic_s for r in results),
-            "max_capture_speed_mps": max(r.capture_speed_mps for r in results),
-        }
-    finally:
-        sim.close()

@@ -9,7 +9,7 @@ import pytest
 
 from sim.controller import ControllerGains, SE3Controller
 from sim.core.pose import Pose
-from sim.flight import FlightDiverged, FlightSim, LegResult, benchmark_flight, lawnmower
+from sim.flight import FlightDiverged, FlightSim, LegResult
 from sim.telemetry import COLUMNS, PHASE_CODES, load_npz
 from sim.vehicle import default_params
 
@@ -21,7 +21,8 @@ def mission():
     """Take-off plus a 3 x 2 lawnmower 5 m apart at 8 m, with hovers, telemetry at 60 Hz."""
     sim = FlightSim(home=(-2.0, -1.0), telemetry_rate_hz=60.0)
     results = []
-    for wp in lawnmower(3, 2, 5.0, 8.0):
+    for wp in [Pose(0.0, 0.0, 8.0), Pose(5.0, 0.0, 8.0), Pose(10.0, 0.0, 8.0),
+               Pose(10.0, 5.0, 8.0), Pose(5.0, 5.0, 8.0), Pose(0.0, 5.0, 8.0)]:
         results.append(sim.fly_to(wp))
         sim.hover(0.5, "segmentation")
         sim.hover(0.25, "planning")
@@ -181,13 +182,6 @@ def test_telemetry_files(mission, tmp_path):
     assert lines[0].split(",") == list(COLUMNS) and len(lines) == len(sim.telemetry) + 1
     with pytest.raises(FileNotFoundError, match="no_such_dir"):
         sim.telemetry.save_csv(tmp_path / "no_such_dir" / "x.csv")
-
-
-def test_benchmark_flight_reports_numbers():
-    out = benchmark_flight(nx=2, ny=1, spacing_m=5.0, altitude_m=5.0)
-    assert out["waypoints"] == 2 and out["physics_steps"] > 1000
-    assert out["physics_steps_per_s"] > 0 and out["flight_rtf"] > 0
-    assert out["sim_s"] == pytest.approx(out["physics_steps"] / 240.0)
 
 
 def test_sample_hook_sees_every_telemetry_sample():

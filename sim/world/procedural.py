@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import tempfile
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -739,20 +737,3 @@ def class_fractions(labels: np.ndarray) -> dict[str, float]:
     counts = np.bincount(labels.reshape(-1), minlength=256).astype(float)
     total = max(1.0, counts.sum())
     return {CLASS_NAMES[c]: counts[c] / total for c in (SOIL, CROP, WEED)}
-
-
-def benchmark_fields() -> dict:
-    """Seconds to generate the default field cold and to load it back from a (fresh) cache."""
-    t0 = time.perf_counter()
-    field = generate_field(0)
-    t_gen = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory(prefix="uavsim-bench-") as tmp:
-        folder = Path(tmp) / "fields" / cache_key(0, DEFAULT_WIDTH_M, DEFAULT_HEIGHT_M, DEFAULT_GSD_M)
-        _write_cache(folder, field)
-        del field
-        t0 = time.perf_counter()
-        loaded = load_or_generate(0, cache_dir=tmp)
-        t_load = time.perf_counter() - t0
-        fractions = class_fractions(loaded.labels)
-    return {"field_generate_s": t_gen, "field_load_s": t_load,
-            "field_crop_fraction": fractions["crop"], "field_weed_fraction": fractions["weed"]}
