@@ -32,13 +32,13 @@ import numpy as np
 from sim.core.io import read_json_object
 from sim.core.camera import CameraModel
 from sim.core.geometry import Rect
+from sim.core.resources import reference_fields_dir
 from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.core.classes import IGNORE
 from sim.region import ground_mask
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SHARED_FIELDS = REPO_ROOT.parent / "shared" / "fields"
+SHARED_FIELDS = reference_fields_dir()
 POTATO_NORTH = SHARED_FIELDS / "potato-north"
 # CIR network: trained on weedmap-a and weedmap-b only (weedmap-c and weedmap-003 stay unseen, one
 # to initialise the decision function and one to test, as in the paper's split). Validation is

@@ -43,7 +43,6 @@ from sim.core.io import atomic_path
 from sim.core.field import RGB_BANDS
 from sim.core.classes import IGNORE, WEED
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 def enet_class_weights(counts: np.ndarray, c: float = 1.02) -> np.ndarray:
@@ -249,7 +248,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--data", type=Path, required=True, help="training renders (python -m perception.dataset)")
     p.add_argument("--val", type=Path, default=None, help="validation renders (--split val)")
     p.add_argument("--out", type=Path, default=DEFAULT_WEIGHTS, help="weights file to write (metadata beside)")
-    p.add_argument("--checkpoint", type=Path, default=REPO_ROOT / "runs" / "erfnet" / "checkpoint.pt")
+    p.add_argument("--checkpoint", type=Path, default=Path("runs/erfnet/checkpoint.pt"),
+                   help="checkpoint file, saved every --checkpoint-every steps (default runs/erfnet/checkpoint.pt)")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)

@@ -15,9 +15,9 @@ import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
 from sim.core.io import atomic_path, read_json_object, to_json
+from sim.core.resources import assets_dir
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_WEIGHTS = REPO_ROOT / "assets" / "erfnet_weights.pt"
+DEFAULT_WEIGHTS = assets_dir() / "erfnet_weights.pt"
 FORMAT = "erfnet-state-dict-v1"
 
 # Per-channel mean / std of RGB in [0, 1].  Used when training does not measure its own; the

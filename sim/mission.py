@@ -3,7 +3,7 @@
 Data path, one stage per module:
 field (sim.world.field_io) -> world (sim.world.world) -> capture -> segmentation (perception.inference)
 -> field map (perception.field_map) -> decision (planner.strategies) -> plan (planner.coverage)
--> trajectory + flight (sim.flight) -> next capture.
+-> trajectory + flight (sim.flight.simulator) -> next capture.
 
 Mission time is the simulation clock of the flown physics: flight, plus hover while each image
 is segmented and while each decision is made (measured wall time of that compute, or a fixed
@@ -33,10 +33,10 @@ from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.core.classes import CLASS_NAMES
 from sim.world.field_io import resolve_field
-from sim.flight import FlightDiverged, FlightSim, LegResult
+from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
 from sim.offline_init import check_has_ground_truth, initialisation_data
 from sim.region import map_scores_in, observe_region
-from sim.trajectory import Leg, TrajectoryLimits
+from sim.flight.trajectory import Leg, TrajectoryLimits
 from sim.world.world import World
 
 DEFAULT_INIT_FIELD_SPEC = "synthetic:1:30x20"

@@ -7,8 +7,8 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim.controller import ControllerGains, Mixer, SE3Controller, allocation_matrix
-from sim.vehicle import PHYSICS_DT_S, Quadrotor, default_params
+from sim.flight.controller import ControllerGains, Mixer, SE3Controller, allocation_matrix
+from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, default_params
 
 PARAMS = default_params()
 

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+from sim.core.resources import reference_fields_dir
 from sim.core.field import Field
 
 from sim.core.classes import CROP, IGNORE, SOIL, WEED
@@ -25,7 +26,7 @@ from sim.world.field_io import (
     weedmap_colour_to_labels,
 )
 
-POTATO = Path(__file__).resolve().parents[2] / "shared/fields/potato-north"
+POTATO = reference_fields_dir() / "potato-north"
 
 
 def _field(h: int = 30, w: int = 40, seed: int = 0) -> Field:

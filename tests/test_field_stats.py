@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,13 +11,14 @@ from sim.world.footprint_stats import (
     NO_WEED_THRESHOLD, cell_grid, correlation_length, field_statistics, summarize, weed_correlation,
 )
 
+from sim.core.resources import reference_fields_dir
 from sim.core.field import Field
 from sim.core.camera import CameraModel
 
 from sim import field_stats
 
 from sim.core.classes import CROP, IGNORE, SOIL, WEED
-WEEDMAP_003 = Path(__file__).resolve().parents[1].parent / "shared" / "fields" / "weedmap-003"
+WEEDMAP_003 = reference_fields_dir() / "weedmap-003"
 # At 0.1 m/px the default camera's 3 cm/px footprint (14.4 m x 10.8 m) is 144 x 108 px.
 G = 0.1
 CW, CH = 144, 108

@@ -7,11 +7,11 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim.controller import ControllerGains, SE3Controller
+from sim.flight.controller import ControllerGains, SE3Controller
 from sim.core.pose import Pose
-from sim.flight import FlightDiverged, FlightSim, LegResult
-from sim.telemetry import COLUMNS, PHASE_CODES, load_npz
-from sim.vehicle import default_params
+from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
+from sim.flight.telemetry import COLUMNS, PHASE_CODES, load_npz
+from sim.flight.vehicle import default_params
 
 SETTLE_MARGIN_S = 1.5  # documented bound on flown_s - ruckig_duration_s
 
@@ -197,7 +197,7 @@ def test_sample_hook_sees_every_telemetry_sample():
 
 
 def test_telemetry_rate_falls_on_physics_steps_and_attitude_matches_pybullet():
-    from sim.telemetry import Telemetry, euler_from_quaternion
+    from sim.flight.telemetry import Telemetry, euler_from_quaternion
 
     sim = FlightSim(telemetry_rate_hz=50.0)  # 240 / 50 = 4.8 -> every 5 steps = 48 Hz
     assert sim.telemetry.rate_hz == pytest.approx(48.0)

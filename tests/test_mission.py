@@ -16,7 +16,7 @@ from sim.mission import MissionConfig, descent_time_s
 from sim.region import observe_region, pixels_inside
 from sim.world.render import image_to_field_matrix
 from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
-from sim.trajectory import TrajectoryLimits
+from sim.flight.trajectory import TrajectoryLimits
 
 
 def _flat_field(width_px=400, height_px=300, gsd=0.01) -> Field:

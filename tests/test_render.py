@@ -11,6 +11,8 @@ import pybullet as p
 import pytest
 
 import sim.world.render as render
+from sim.core.resources import reference_fields_dir
+from sim.flight.vehicle import DEFAULT_URDF_PATH
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 from sim.core.field import Field
@@ -29,7 +31,7 @@ from sim.world.ground import (
 from sim.world.render import to_cv2_inverse_map, world_to_image
 from sim.world.world import World
 
-SHARED_FIELD = Path(__file__).resolve().parents[2] / "shared/fields/potato-north"
+SHARED_FIELD = reference_fields_dir() / "potato-north"
 SMALL_CAM = CameraModel(image_width_px=160, image_height_px=120)  # focal 183.33 px
 PALETTE = np.array([[120, 80, 50], [30, 170, 40], [230, 210, 20]], np.uint8)
 _EGL_ERROR: list[str] = []
@@ -250,7 +252,7 @@ def test_rgb_and_labels_line_up(renderer, cache):
 
 def test_own_vehicle_is_not_in_the_image(cache):
     """The camera sits at the body origin of the flight stage's quadrotor: its visuals must not show."""
-    urdf = Path(__file__).resolve().parents[1] / "assets/quadrotor.urdf"
+    urdf = DEFAULT_URDF_PATH
     if not urdf.exists():
         pytest.skip(f"no vehicle model at {urdf}")
     field = coded_field(200, 300)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.trajectory import Leg, TrajectoryLimits, axis_limits, trapezoid_time, wrap_angle
+from sim.flight.trajectory import Leg, TrajectoryLimits, axis_limits, trapezoid_time, wrap_angle
 
 
 def _sample(leg: Leg, n: int = 4001):

@@ -6,7 +6,7 @@ import time
 from planner.coverage import lawnmower_over_rect
 from sim.core.camera import CameraModel
 from sim.core.geometry import Rect
-from sim.flight import FlightSim
+from sim.flight.simulator import FlightSim
 
 
 def bench_flight(columns: int = 10, rows: int = 10, altitude_m: float = 10.0) -> dict:

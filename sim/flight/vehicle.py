@@ -24,10 +24,10 @@ from pathlib import Path
 import pybullet as p
 
 from sim.core.io import read_json_object
+from sim.core.resources import assets_dir
 
-ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
-DEFAULT_PARAMS_PATH = ASSETS_DIR / "quadrotor.json"
-DEFAULT_URDF_PATH = ASSETS_DIR / "quadrotor.urdf"
+DEFAULT_PARAMS_PATH = assets_dir() / "quadrotor.json"
+DEFAULT_URDF_PATH = assets_dir() / "quadrotor.urdf"
 PHYSICS_DT_S = 1.0 / 240.0
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.vehicle import VehicleParams, rotation_from_quaternion
+from sim.flight.vehicle import VehicleParams, rotation_from_quaternion
 
 
 @dataclass(frozen=True)
