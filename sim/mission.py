@@ -35,7 +35,7 @@ from sim.core.classes import CLASS_NAMES
 from sim.world.field_io import resolve_field
 from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
 from sim.offline_init import check_has_ground_truth, initialisation_data
-from sim.region import map_scores_in, observe_region
+from perception.regions import map_scores_in, observe_region
 from sim.flight.trajectory import Leg, TrajectoryLimits
 from sim.world.world import World
 

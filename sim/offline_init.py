@@ -25,7 +25,7 @@ from sim.core.io import cache_dir as core_cache_dir
 from sim.core.camera import CameraModel
 from sim.core.field import Field
 from sim.core.classes import IGNORE
-from sim.region import observe_region
+from perception.regions import observe_region
 from sim.world.world import World
 
 CACHE_VERSION = 1

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from perception.calibrate import binned_miou, fold_logit_bias, main, search_logit_bias
+from perception.training.calibrate import binned_miou, fold_logit_bias, main, search_logit_bias
 from perception.erfnet import ERFNet
 
 
@@ -51,7 +51,7 @@ def test_fold_equals_adding_to_the_logits():
 
 
 def test_cli_refuses_missing_data_and_fields_seen_in_training(tmp_path, capsys):
-    from perception.dataset import MANIFEST
+    from perception.training.dataset import MANIFEST
     from perception.weights import save_weights
 
     weights = tmp_path / "w.pt"

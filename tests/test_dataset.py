@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from perception.dataset import (
+from perception.training.dataset import (
     MANIFEST,
     SUMMARY,
     Source,
@@ -22,7 +22,7 @@ from sim.core.camera import CameraModel, image_to_ground
 from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.core.classes import IGNORE
-from sim.region import ground_mask
+from sim.core.capture import ground_mask
 
 
 def test_sample_pose_footprint_inside_region():
@@ -109,9 +109,9 @@ def test_read_manifest_errors(tmp_path):
 
 
 def test_training_smoke_run_writes_loadable_weights(tmp_path):
-    """Two steps of perception.train on a tiny render set: checkpoint, resume and weights + metadata."""
+    """Two steps of perception.training.train on a tiny render set: checkpoint, resume and weights + metadata."""
     pytest.importorskip("sim.world.world")
-    from perception.train import enet_class_weights, main, poly_lr
+    from perception.training.train import enet_class_weights, main, poly_lr
     from perception.weights import load_weights
 
     w = enet_class_weights(np.array([90.0, 9.0, 1.0]))
@@ -139,7 +139,7 @@ def test_training_smoke_run_writes_loadable_weights(tmp_path):
 
 
 def test_focused_crop_contains_the_focus_class():
-    from perception.train import random_crop
+    from perception.training.train import random_crop
 
     labels = np.zeros((100, 120), np.uint8)
     labels[93, 7] = 2  # one weed pixel near a corner
@@ -157,7 +157,7 @@ def test_training_from_init_weights_keeps_lineage_and_normalisation(tmp_path):
     pytest.importorskip("sim.world.world")
     import torch
 
-    from perception.train import main
+    from perception.training.train import main
     from perception.weights import load_metadata
 
     field = _tiny_field()

@@ -13,7 +13,8 @@ from sim.core.pose import Pose
 from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.mission import MissionConfig, descent_time_s
-from sim.region import observe_region, pixels_inside
+from perception.regions import observe_region
+from sim.core.capture import pixels_inside
 from sim.world.render import image_to_field_matrix
 from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
 from sim.flight.trajectory import TrajectoryLimits
@@ -161,7 +162,7 @@ def test_tiny_mission_end_to_end(tmp_path, strategy):
 
 def test_map_scores_in_a_region_only_count_its_cells():
     from perception.field_map import FieldMap
-    from sim.region import map_scores_in
+    from perception.regions import map_scores_in
 
     field = _flat_field()  # 4 m x 3 m at 1 cm/px, east half crop
     fmap = FieldMap.for_field(field, 0.02)

@@ -1,4 +1,4 @@
-"""`python -m perception.evaluate --weights FILE`: mIoU per GSD bin on held-out fields.
+"""`python -m perception.training.evaluate --weights FILE`: mIoU per GSD bin on held-out fields.
 
 Held-out fields: procedural seed 201 (30 x 20 m, never trained on) and, when present, the
 eastern 25 % of potato-north.  Renders come straight from sim.world.World at the bin-centre
@@ -75,7 +75,7 @@ def score_samples(
 
 def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto"):
     """Yield (field name, gsd, rgb, labels) renders of the held-out sources at the validation GSDs."""
-    from perception.dataset import VAL_GSDS_M, default_sources, render_samples
+    from perception.training.dataset import VAL_GSDS_M, default_sources, render_samples
     from sim.core.camera import CameraModel
     from sim.world.world import World
 
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     from perception.inference import Segmenter
     from perception.weights import DEFAULT_WEIGHTS
 
-    p = argparse.ArgumentParser(prog="python -m perception.evaluate", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m perception.training.evaluate", description=__doc__.splitlines()[0])
     p.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
     p.add_argument("--per-bin", type=int, default=12, help="renders per GSD bin and field")
     p.add_argument("--no-real", action="store_true", help="skip potato-north even when present")

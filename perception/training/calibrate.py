@@ -1,4 +1,4 @@
-"""`python -m perception.calibrate`: fit per-class logit offsets on a calibration field and fold
+"""`python -m perception.training.calibrate`: fit per-class logit offsets on a calibration field and fold
 them into the network's last layer.
 
 Why: training uses class-weighted cross-entropy, so the network's logits are shifted towards the
@@ -6,7 +6,7 @@ rare classes by about log(w_c) (logit adjustment, Menon et al. 2021). For small 
 turns soil around every weed patch into weed: precision, and with it IoU, drops. A constant
 offset b_c per class undoes it. The offsets are chosen to maximise the mean over GSD bins of the
 pooled mIoU on renders of a field that is neither trained nor evaluated on
-(`python -m perception.dataset --split calib`), by a coarse-to-fine grid search over
+(`python -m perception.training.dataset --split calib`), by a coarse-to-fine grid search over
 (b_crop, b_weed) with b_soil = 0.
 
 The offsets are added to the bias of ERFNet's output layer, so the calibrated weights are an
@@ -24,9 +24,9 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from perception.dataset import load_pair, read_manifest, read_summary
+from perception.training.dataset import load_pair, read_manifest, read_summary
 from perception.erfnet import ERFNet
-from perception.evaluate import gsd_bin
+from perception.training.evaluate import gsd_bin
 from perception.metrics import iou_per_class, mean_iou
 from perception.weights import load_weights, save_weights
 from sim.core.classes import IGNORE
@@ -162,7 +162,7 @@ def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir
             meta[f"{key}_uncalibrated"] = meta.pop(key)
     if val_dir is not None:
         from perception.inference import resolve_precision
-        from perception.train import validate
+        from perception.training.train import validate
 
         scores = validate(model, meta["input_normalisation"], val_dir, read_manifest(val_dir), resolve_precision("auto"))
         meta["val_scores"] = scores
@@ -173,9 +173,9 @@ def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m perception.calibrate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--weights", type=Path, required=True, help="uncalibrated weights (from perception.train)")
-    p.add_argument("--data", type=Path, required=True, help="calibration renders (python -m perception.dataset --split calib)")
+    p = argparse.ArgumentParser(prog="python -m perception.training.calibrate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--weights", type=Path, required=True, help="uncalibrated weights (from perception.training.train)")
+    p.add_argument("--data", type=Path, required=True, help="calibration renders (python -m perception.training.dataset --split calib)")
     p.add_argument("--out", type=Path, required=True, help="calibrated weights to write (metadata beside)")
     p.add_argument("--stride", type=int, default=2, help="use every N-th pixel on each axis")
     p.add_argument("--val", type=Path, default=None, help="validation renders to score the calibrated weights on (metadata)")
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         record = calibrate(args.weights, args.data, args.out, args.stride, args.val)
     except (FileNotFoundError, ValueError) as exc:
-        print(f"perception.calibrate: {exc}", file=sys.stderr)
+        print(f"perception.training.calibrate: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(record))
     return 0

@@ -36,7 +36,7 @@ from sim.core.resources import reference_fields_dir
 from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.core.classes import IGNORE
-from sim.region import ground_mask
+from sim.core.capture import ground_mask
 
 SHARED_FIELDS = reference_fields_dir()
 POTATO_NORTH = SHARED_FIELDS / "potato-north"
@@ -50,7 +50,7 @@ WEEDMAP_VAL_FRACTION = 0.2
 WEEDMAP_MIN_LABELLED = 0.5
 TRAIN_SEEDS = (101, 102, 103)
 VAL_SEEDS = (201,)
-# Calibration (perception.calibrate) needs a field that is neither trained on nor evaluated on.
+# Calibration (perception.training.calibrate) needs a field that is neither trained on nor evaluated on.
 CALIB_SEEDS = (301,)
 PROCEDURAL_SIZE_M = (30.0, 20.0)
 GSD_RANGE_M = (0.008, 0.035)
@@ -369,7 +369,7 @@ def read_manifest(data_dir: str | Path) -> list[dict]:
     data_dir = Path(data_dir)
     path = data_dir / MANIFEST
     if not path.is_file():
-        raise FileNotFoundError(f"dataset manifest {path} not found (generate it with python -m perception.dataset)")
+        raise FileNotFoundError(f"dataset manifest {path} not found (generate it with python -m perception.training.dataset)")
     records = []
     with open(path) as fh:
         for lineno, line in enumerate(fh, 1):
@@ -402,7 +402,7 @@ def load_pair(data_dir: str | Path, record: dict) -> tuple[np.ndarray, np.ndarra
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Render ERFNet training / validation pairs.")
+    p = argparse.ArgumentParser(prog="python -m perception.training.dataset", description="Render ERFNet training / validation pairs.")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--split", choices=("train", "val", "calib", "weedmap-train", "weedmap-val"), default="train",
                    help="train: the training fields; val: held-out fields at fixed GSDs; calib: a third procedural "

@@ -1,4 +1,4 @@
-"""`python -m perception.train`: train ERFNet on rendered pairs (see perception.dataset).
+"""`python -m perception.training.train`: train ERFNet on rendered pairs (see perception.training.dataset).
 
 - Loss: cross-entropy with class weights from the training label frequencies (ENet's
   w_c = 1 / ln(1.02 + p_c), which bounds the weights of rare classes), optionally raised to a
@@ -14,7 +14,7 @@
 - bf16 autocast on CPUs with native bf16 (AMX / AVX512-BF16); fp32 otherwise or with --precision fp32.
 - Checkpoints (model, optimiser, step, history) every N steps and at the end; --resume continues.
 - Validation mIoU per GSD bin on a held-out render set (--val, from
-  `python -m perception.dataset --split val`).
+  `python -m perception.training.dataset --split val`).
 - Writes the weights and their metadata atomically (perception.weights.save_weights).
 """
 from __future__ import annotations
@@ -34,9 +34,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
-from perception.dataset import load_pair, read_manifest, read_summary
+from perception.training.dataset import load_pair, read_manifest, read_summary
 from perception.erfnet import ERFNet, count_parameters
-from perception.evaluate import score_samples
+from perception.training.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
 from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
 from sim.core.io import atomic_path
@@ -244,8 +244,8 @@ def poly_lr(base: float, progress: float, power: float = 0.9, floor: float = 0.0
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m perception.train", description="Train ERFNet on rendered pairs.")
-    p.add_argument("--data", type=Path, required=True, help="training renders (python -m perception.dataset)")
+    p = argparse.ArgumentParser(prog="python -m perception.training.train", description="Train ERFNet on rendered pairs.")
+    p.add_argument("--data", type=Path, required=True, help="training renders (python -m perception.training.dataset)")
     p.add_argument("--val", type=Path, default=None, help="validation renders (--split val)")
     p.add_argument("--out", type=Path, default=DEFAULT_WEIGHTS, help="weights file to write (metadata beside)")
     p.add_argument("--checkpoint", type=Path, default=Path("runs/erfnet/checkpoint.pt"),
