@@ -141,19 +141,3 @@ def descent_plan(
             best, best_len = sub, length
     assert best is not None
     return best
-
-
-def insert_descent(
-    plan: list[Pose], index: int, camera: CameraModel, altitude_m: float, nearest_next: bool = True,
-    within: Rect | None = None,
-) -> tuple[list[Pose], list[Pose]]:
-    """Insert a descent over plan[index]'s footprint before plan[index + 1].
-
-    Returns (new_plan, sub_plan); `plan` itself is not modified.  With nearest_next the sub-plan's
-    start corner is chosen to shorten the path towards plan[index + 1] (see descent_plan).
-    """
-    if not 0 <= index < len(plan):
-        raise ValueError(f"insert_descent: index {index!r} outside the plan of {len(plan)} waypoints")
-    nxt = plan[index + 1] if nearest_next and index + 1 < len(plan) else None
-    sub = descent_plan(camera, plan[index], altitude_m, nxt, within)
-    return plan[: index + 1] + sub + plan[index + 1 :], sub

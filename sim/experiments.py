@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
-from sim.mission import DEFAULT_INIT_FIELD_SPEC
+from sim.mission.config import DEFAULT_INIT_FIELD_SPEC
 
 
 def _runs(levels: tuple[float, ...], price_scales: list[float]) -> list[tuple[str, list[str]]]:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
 from planner.strategies import STRATEGY_NAMES
-from sim.mission import DEFAULT_INIT_FIELD_SPEC, MissionConfig
+from sim.mission.config import DEFAULT_INIT_FIELD_SPEC, MissionConfig
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         # imports that load torch and PyBullet wait until the command line is known to be sane
-        from sim.mission import Mission
+        from sim.mission.conductor import Mission
 
         config = MissionConfig(
             strategy=args.strategy, field=args.field, init_field=args.init_field, gsd_levels_cm=args.gsd_levels,
@@ -98,8 +98,8 @@ def main(argv: list[str] | None = None) -> int:
 def _fly(mission, args) -> int:
     from tqdm import tqdm
 
-    from sim.mission_video import MissionVideo
-    from sim.results import results_dict, write_outputs
+    from sim.mission.mission_video import MissionVideo
+    from sim.mission.results import results_dict, write_outputs
 
     bar = None if args.no_progress else tqdm(total=0, unit="wp", desc="mission", file=sys.stderr)
 

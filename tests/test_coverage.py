@@ -10,7 +10,6 @@ from planner.coverage import (
     descent_plan,
     field_lawnmower,
     footprint_rect,
-    insert_descent,
     lawnmower_over_rect,
     overlap_area,
 )
@@ -124,26 +123,6 @@ def test_descent_plan_within_the_field_covers_only_the_inside_part():
 def test_descent_plan_rejects_higher_altitude():
     with pytest.raises(ValueError):
         descent_plan(CAM, Pose(0, 0, 10.0), 12.0)
-
-
-def test_insert_descent_places_sub_plan_before_next():
-    plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)
-    h = CAM.altitude_for_gsd(0.015)
-    new_plan, sub = insert_descent(plan, 1, CAM, h)
-    assert new_plan[:2] == plan[:2]
-    assert new_plan[2 : 2 + len(sub)] == sub
-    assert new_plan[2 + len(sub) :] == plan[2:]
-    assert len(plan) == 9  # input untouched
-    # the chosen start corner is no longer than the north-west default
-    def length(pts):
-        return sum(math.dist((a.x, a.y, a.z), (b.x, b.y, b.z)) for a, b in zip(pts, pts[1:]))
-    nw = descent_plan(CAM, plan[1], h)
-    assert length([plan[1], *sub, plan[2]]) <= length([plan[1], *nw, plan[2]]) + 1e-9
-    # descent at the last waypoint works too
-    last_plan, last_sub = insert_descent(plan, len(plan) - 1, CAM, h)
-    assert last_plan[-len(last_sub):] == last_sub
-    with pytest.raises(ValueError):
-        insert_descent(plan, 9, CAM, h)
 
 
 def test_lawnmower_corner_variants_cover():

@@ -12,12 +12,11 @@ from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 from sim.core.capture import Capture
 from sim.core.field import Field
-from sim.mission import MissionConfig, descent_time_s
+from sim.mission.config import MissionConfig
 from perception.regions import observe_region
 from sim.core.capture import pixels_inside
 from sim.world.render import image_to_field_matrix
 from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
-from sim.flight.trajectory import TrajectoryLimits
 
 
 def _flat_field(width_px=400, height_px=300, gsd=0.01) -> Field:
@@ -56,16 +55,6 @@ def test_observe_region_pools_only_pixels_in_the_region_and_field():
     assert obs.confusion[1, 1] == 36 * 24  # truth 255 (ignore) on the other two columns
     pred0 = np.zeros((36, 48), np.uint8)
     assert observe_region([cap], [pred0], field, Rect(0.0, 0.0, 10.0, 3.0)).sigma == 0.0
-
-
-def test_descent_time_is_positive_and_largest_for_the_finest_level():
-    # not monotone in between: 2.5 and 2.0 cm/px both take 2 x 2 images, and the 2.0 grid is tighter
-    camera, limits = CameraModel(), TrajectoryLimits()
-    h_max = camera.altitude_for_gsd(0.03)
-    times = [descent_time_s(camera, limits, h_max, camera.altitude_for_gsd(g), 0.1) for g in (0.025, 0.02, 0.015, 0.01)]
-    assert all(t > 0 for t in times)
-    assert times[-1] == max(times)  # 1.0 cm/px: 3 x 3 images
-    assert times[-1] > 1.5 * min(times)
 
 
 def test_compute_time_parsing():

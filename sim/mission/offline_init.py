@@ -1,13 +1,17 @@
-"""Offline initialisation of the decision function on an init field with ground truth.
+"""Offline initialisation of the decision function on an init field with ground truth, and the
+strategy built from it.
 
 For every h_max region of the init field the camera is placed (nothing is flown: this happens
 before the mission, on another field) at the region's waypoint and at every waypoint of the
 descent plan at each lower level; the images are rendered by the same World and segmented by
 the same network as in the mission, and each level's (sigma, mIoU) over the region goes to
 planner.initialisation.  The result is cached per (init field, weights, camera, levels).
+The strategy's price of time comes from the same data (see planner.strategies.make_strategy),
+with descents and lawnmowers priced by planner.timing on the flight's own leg durations.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
@@ -15,17 +19,21 @@ from typing import Callable
 import numpy as np
 
 from perception.inference import Segmenter
+from perception.regions import observe_region
 from planner.altitudes import AltitudeLevels
-from sim.core.pose import Pose
 from planner.coverage import field_lawnmower, footprint_rect
-from sim.core.geometry import Rect
 from planner.initialisation import InitialisationData, initialise
+from planner.strategies import Strategy, make_strategy
+from planner.timing import descent_time_s, lawnmower_time_s
+from sim.core.camera import CameraModel
+from sim.core.classes import IGNORE
+from sim.core.field import Field
+from sim.core.geometry import Rect
 from sim.core.io import array_digest, atomic_path, content_key, file_digest
 from sim.core.io import cache_dir as core_cache_dir
-from sim.core.camera import CameraModel
-from sim.core.field import Field
-from sim.core.classes import IGNORE
-from perception.regions import observe_region
+from sim.core.pose import Pose
+from sim.flight.trajectory import Leg, TrajectoryLimits
+from sim.mission.config import NOMINAL_COMPUTE_S, MissionConfig
 from sim.world.world import World
 
 CACHE_VERSION = 1
@@ -106,3 +114,42 @@ def initialisation_data(
     with atomic_path(cache_file) as tmp:
         tmp.write_text(data.to_json())
     return data, False
+
+
+def leg_duration(limits: TrajectoryLimits):
+    """The flight's own rest-to-rest leg duration (Ruckig, these limits): what the planner prices with."""
+    return lambda a, b: Leg(a, b, 0.0, 0.0, limits).duration_s
+
+
+def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Field | None,
+                   segmenter: Segmenter, log: Callable[[str], None]) -> tuple[Strategy, dict]:
+    """The mission's strategy, initialised offline on `init_field` (None for the lawnmower), and a
+    summary of that initialisation for results.json."""
+    if init_field is None:
+        return make_strategy("lawnmower"), {}
+    log(f"initialising the decision function on {init_field.name}")
+    t0 = time.perf_counter()
+    data, cached = initialisation_data(init_field, levels, segmenter, config.renderer, config.cache_dir)
+    per_image = config.compute_time_s if config.compute_time_s is not None else NOMINAL_COMPUTE_S
+    camera, leg_s, h_max = config.camera, leg_duration(config.limits), levels.h_max
+    n_regions = len(data.regions)
+
+    def lawnmower_extra_time_s(h: float) -> float:
+        """Extra time per h_max region of covering the init field at h instead of h_max."""
+        lm = [lawnmower_time_s(camera, leg_s, init_field.width_m, init_field.height_m, a, per_image) for a in (h, h_max)]
+        return (lm[0] - lm[1]) / n_regions
+
+    strategy = make_strategy(
+        config.strategy, levels=levels, init_data=data,
+        descent_time_s=lambda h: descent_time_s(camera, leg_s, h_max, h, per_image),
+        lawnmower_extra_time_s=lawnmower_extra_time_s, price_scale=config.price_scale,
+        random_state=config.seed,
+    )
+    info = {"field": init_field.name, "spec": config.init_field, "from_cache": cached,
+            "regions": n_regions, "images": data.meta.get("images"),
+            "o_rows": int(len(data.o_rows())), "i_rows": int(len(data.i_rows())),
+            "time_price_per_s": getattr(getattr(strategy, "rule", None), "time_price_per_s", None),
+            "mean_miou_per_level": {f"{g:g}": float(np.nanmean(data.miou_at(k)))
+                                    for k, g in enumerate(levels.gsd_cm)},
+            "wall_s": round(time.perf_counter() - t0, 3)}
+    return strategy, info

@@ -1,4 +1,5 @@
-"""Mission outputs: results.json (written last, atomically), figures and telemetry."""
+"""Mission scores and outputs: the fused map scored against the truth, results.json (written
+last, atomically), figures and telemetry."""
 from __future__ import annotations
 
 import platform
@@ -7,12 +8,31 @@ from pathlib import Path
 
 import numpy as np
 
+from perception.field_map import FieldMap
+from perception.metrics import SegmentationScores
+from perception.regions import map_scores_in
+from sim.core.classes import CLASS_NAMES, label_thumbnail
+from sim.core.field import Field
+from sim.core.geometry import Rect
 from sim.core.io import write_json_atomic
-from sim.mission import ImageRecord, MissionResult, images_per_gsd
-from sim.plots import plot_map, plot_trajectory
-from sim.core.classes import label_thumbnail
+from sim.mission.plots import plot_map, plot_trajectory
+from sim.mission.records import ImageRecord, MissionResult, images_per_gsd
 
 RESULTS_FILE = "results.json"
+
+
+def _scores_dict(scores: SegmentationScores) -> dict:
+    return {"miou": scores.miou, "miou_interest": scores.miou_interest,
+            "iou": {CLASS_NAMES[c]: scores.iou[c] for c in range(len(scores.iou))}}
+
+
+def score_map(field_map: FieldMap, field: Field, eval_region_m: tuple[float, float, float, float] | None) -> dict:
+    """Field mIoU of the fused map (never-observed cells count as wrong), and inside eval_region_m."""
+    region = None
+    if eval_region_m is not None:
+        region = {"region_m": list(eval_region_m), **_scores_dict(map_scores_in(field_map, field, Rect(*eval_region_m)))}
+    return {**_scores_dict(field_map.evaluate(field.labels)), "observed_fraction": field_map.observed_fraction(),
+            "region": region}
 
 
 def image_row(record: ImageRecord) -> dict:

@@ -16,7 +16,7 @@ import pybullet as p
 from perception.field_map import FieldMap
 from sim.core.capture import Capture
 from sim.core.field import Field
-from sim.video import VideoWriter
+from sim.mission.video import VideoWriter
 from sim.core.classes import colourise, label_thumbnail
 
 PANEL_W, PANEL_H = 640, 360

@@ -1,0 +1,192 @@
+"""The conductor: one mission along the data path.
+
+field (sim.world.field_io) -> world (sim.world.world) -> capture -> segmentation
+(perception.inference) -> field map (perception.field_map) -> decision (planner.strategies)
+-> route (planner.route) -> trajectory + flight (sim.flight.simulator) -> next capture.
+
+Mission time is the simulation clock of the flown physics: flight, plus hover while each image
+is segmented and while each decision is made (measured wall time of that compute, or a fixed
+latency for reproducible runs).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field as dataclass_field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from perception.field_map import FieldMap
+from perception.inference import Segmenter
+from perception.metrics import evaluate
+from perception.regions import observe_region
+from planner.altitudes import AltitudeLevels, altitude_levels
+from planner.coverage import field_lawnmower
+from planner.route import COVERAGE, Descent, Route, Stop
+from planner.strategies import Strategy
+from sim.core.capture import Capture
+from sim.core.field import Field
+from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
+from sim.mission.config import MissionConfig
+from sim.mission.offline_init import build_strategy, check_has_ground_truth
+from sim.mission.records import DescentRecord, ImageRecord, MissionResult
+from sim.mission.results import score_map
+from sim.world.field_io import resolve_field
+from sim.world.world import World
+
+
+class MissionObserver(Protocol):
+    """Receives the mission as it happens (the video recorder is one)."""
+
+    def on_start(self, client: int, field: Field, field_map: FieldMap, caption: str) -> None: ...
+
+    def on_flight_sample(self, t: float, position: tuple[float, float, float], quaternion: tuple) -> None: ...
+
+    def on_capture(self, capture: Capture, prediction: np.ndarray, field_map: FieldMap, record: ImageRecord) -> None: ...
+
+
+@dataclass
+class _Rig:
+    """Everything a running mission holds: the stages and what they have produced so far."""
+
+    field: Field
+    world: World
+    flight: FlightSim
+    segmenter: Segmenter
+    strategy: Strategy
+    init_info: dict
+    route: Route
+    field_map: FieldMap
+    h_max: float
+    images: list[ImageRecord] = dataclass_field(default_factory=list)
+    descents: list[DescentRecord] = dataclass_field(default_factory=list)
+
+
+class Mission:
+    """Conductor of one mission; build with a config, then run()."""
+
+    def __init__(self, config: MissionConfig, progress: Callable[[int, int], None] | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.config = config
+        self.progress = progress
+        self.log = log or (lambda msg: None)
+        # validate cheap inputs first: nothing is loaded or written for a bad level or strategy
+        self.levels: AltitudeLevels = altitude_levels(config.camera, config.gsd_levels_cm)
+        if not config.adaptive:
+            gsd = config.lawnmower_gsd_cm if config.lawnmower_gsd_cm is not None else max(self.levels.gsd_cm)
+            self.plan_altitude = altitude_levels(config.camera, [gsd]).h_max
+        else:
+            if len(self.levels) < 2:
+                raise ValueError(f"--gsd-levels: strategy {config.strategy!r} needs at least two levels, got {self.levels.gsd_cm}")
+            self.plan_altitude = self.levels.h_max
+
+    # ------------------------------------------------------------------ the mission
+    def run(self, observer: MissionObserver | None = None) -> MissionResult:
+        """Fly the route: at every stop capture, segment, fuse, decide; then score."""
+        wall0 = time.perf_counter()
+        rig = self._prepare(observer)
+        status = "completed"
+        try:
+            for stop in rig.route:
+                leg = rig.flight.fly_to(stop.pose)
+                capture = rig.world.capture(self.config.camera, rig.flight.pose(), time_s=rig.flight.time_s)
+                prediction, segment_s = self._segment(rig, capture)
+                rig.field_map.add_capture(capture, prediction)
+                record = self._record(rig, stop, capture, prediction, leg, segment_s)
+                if observer is not None:
+                    observer.on_capture(capture, prediction, rig.field_map, record)
+                self._decide(rig, stop, record, capture, prediction)
+                if self.progress is not None:
+                    self.progress(rig.route.done, len(rig.route))
+        except FlightDiverged as exc:
+            status = f"diverged: {exc.reason}"
+            self.log(f"mission stopped: {status}")
+        finally:
+            renderer = rig.world.renderer
+            rig.world.close()
+        return MissionResult(
+            config=self.config, field=rig.field, status=status, images=rig.images, descents=rig.descents,
+            legs=list(rig.flight.legs), field_map=rig.field_map, flight=rig.flight, renderer=renderer,
+            init=rig.init_info, wall_s=time.perf_counter() - wall0,
+            scores=score_map(rig.field_map, rig.field, self.config.eval_region_m),
+        )
+
+    # ------------------------------------------------------------------ the stages
+    def _prepare(self, observer: MissionObserver | None) -> _Rig:
+        """Load the fields, initialise the strategy, build the route, the map, the world and the flight."""
+        cfg = self.config
+        field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
+        init_field = self._init_field()
+        segmenter = Segmenter(cfg.weights)
+        strategy, init_info = build_strategy(cfg, self.levels, init_field, segmenter, self.log)
+        coverage = field_lawnmower(cfg.camera, field.width_m, field.height_m, self.plan_altitude)
+        route = Route(coverage, cfg.camera, within=field.rect)
+        field_map = FieldMap.for_field(field, cfg.map_cell_m)
+        world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
+        first = coverage[0]
+        home = (min(max(first.x, 0.0), field.width_m), min(max(first.y, 0.0), field.height_m))
+        flight = FlightSim(client=world.client, limits=cfg.limits, home=home, telemetry_rate_hz=cfg.telemetry_rate_hz)
+        segmenter.warmup(cfg.camera.image_height_px, cfg.camera.image_width_px)  # tracing is not charged to the mission
+        if observer is not None:
+            flight.sample_hook = observer.on_flight_sample
+            observer.on_start(world.client, field, field_map, f"{cfg.strategy} on {field.name}")
+        self.log(f"flying {len(coverage)} waypoints at {self.plan_altitude:.2f} m over {field.name} ({cfg.strategy})")
+        return _Rig(field, world, flight, segmenter, strategy, init_info, route, field_map, self.plan_altitude)
+
+    def _init_field(self) -> Field | None:
+        """The labelled init field (checked before anything expensive is loaded); None for lawnmower."""
+        if not self.config.adaptive:
+            return None
+        init_field = resolve_field(self.config.init_field, cache_dir=self.config.cache_dir)
+        check_has_ground_truth(init_field, f"--init-field {self.config.init_field}")
+        return init_field
+
+    def _segment(self, rig: _Rig, capture: Capture) -> tuple[np.ndarray, float]:
+        """The network's labels for the image; the vehicle hovers while it runs."""
+        t0 = time.perf_counter()
+        prediction = rig.segmenter.segment(capture.rgb)
+        segment_s = time.perf_counter() - t0
+        rig.flight.hover(self._latency(segment_s), "segmentation")
+        return prediction, segment_s
+
+    def _record(self, rig: _Rig, stop: Stop, capture: Capture, prediction: np.ndarray, leg: LegResult,
+                segment_s: float) -> ImageRecord:
+        """The image's row: where and when, its sigma over the stop's footprint, its image mIoU."""
+        sigma = observe_region([capture], [prediction], rig.field, rig.route.region(stop)).sigma
+        record = ImageRecord(
+            index=len(rig.images), kind=stop.kind, time_s=capture.time_s, pose=capture.pose,
+            gsd_cm=100.0 * capture.gsd_m, sigma=sigma, miou=evaluate(capture.labels, prediction).miou,
+            segment_s=segment_s, leg_flown_s=leg.flown_s, leg_ruckig_s=leg.ruckig_duration_s,
+            capture_speed_mps=leg.capture_speed_mps,
+        )
+        rig.images.append(record)
+        return record
+
+    def _decide(self, rig: _Rig, stop: Stop, record: ImageRecord, capture: Capture, prediction: np.ndarray) -> None:
+        """At a coverage stop: descend or continue. At a descent's last stop: learn from it.
+        The vehicle hovers for the time the decision takes."""
+        if not self.config.adaptive:
+            return
+        t0 = time.perf_counter()
+        if stop.kind == COVERAGE:
+            decision = rig.strategy.decide(record.sigma, rig.h_max)
+            if decision.descend:
+                rig.route.descend(stop, decision.altitude_m, record.index, record.sigma)
+        else:
+            finished = rig.route.observe(stop, (capture, prediction))
+            if finished is None:
+                return
+            self._learn(rig, finished)
+        rig.flight.hover(self._latency(time.perf_counter() - t0), "planning")
+
+    def _learn(self, rig: _Rig, descent: Descent) -> None:
+        """What the descent revealed (sigma over the parent region at h') goes to the strategy."""
+        captures, predictions = zip(*descent.observations)
+        seen = observe_region(list(captures), list(predictions), rig.field, descent.region)
+        learned = rig.strategy.observe_descent(descent.sigma_hmax, seen.sigma, rig.h_max, descent.altitude_m)
+        rig.descents.append(DescentRecord(
+            descent.parent_image, descent.altitude_m, 100.0 * self.config.camera.gsd(descent.altitude_m),
+            descent.stops, descent.sigma_hmax, seen.sigma, learned))
+
+    def _latency(self, measured_s: float) -> float:
+        return measured_s if self.config.compute_time_s is None else self.config.compute_time_s
