@@ -22,7 +22,6 @@ import cv2
 import numpy as np
 
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
-
 from sim.core.classes import UNOBSERVED
 from sim.core.field import Field
 

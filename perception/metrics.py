@@ -19,7 +19,6 @@ import numpy as np
 from sim.core.classes import CLASSES_OF_INTEREST, IGNORE
 
 
-
 def semantic_ratio(pred: np.ndarray, classes: Sequence[int] = CLASSES_OF_INTEREST) -> float:
     """sigma = fraction of the image's pixels predicted as one of `classes` (crop and weed by default)."""
     pred = np.asarray(pred)

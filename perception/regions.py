@@ -13,10 +13,10 @@ import numpy as np
 
 from perception.field_map import FieldMap
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
-from sim.core.classes import CLASSES_OF_INTEREST
-from sim.core.geometry import Rect
 from sim.core.capture import Capture, pixels_inside
+from sim.core.classes import CLASSES_OF_INTEREST
 from sim.core.field import Field
+from sim.core.geometry import Rect
 
 
 @dataclass(frozen=True)

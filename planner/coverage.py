@@ -15,6 +15,7 @@ gives a single column.  Rows run along x and alternate direction (boustrophedon)
 from __future__ import annotations
 
 import math
+
 from sim.core.camera import CameraModel
 from sim.core.geometry import Rect
 from sim.core.pose import Pose

@@ -69,9 +69,9 @@ from typing import Callable, Sequence
 import numpy as np
 import scipy.optimize
 from sklearn.exceptions import ConvergenceWarning
-from threadpoolctl import threadpool_limits
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
+from threadpoolctl import threadpool_limits
 
 DEFAULT_MAX_POINTS = 400
 DEFAULT_HYPER_POINTS = 64

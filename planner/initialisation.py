@@ -20,9 +20,9 @@ from typing import Callable
 import numpy as np
 
 from planner.altitudes import AltitudeLevels
-from sim.core.pose import Pose
 from planner.coverage import descent_plan, field_lawnmower
 from sim.core.geometry import Rect
+from sim.core.pose import Pose
 
 ObserveFn = Callable[[list[Pose], float], tuple[float, float]]
 FORMAT_VERSION = 1

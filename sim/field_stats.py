@@ -21,12 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.world.footprint_stats import CellGrid, FieldStatistics, measure_field
-
-from sim.world.field_io import resolve_field
+from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
 from sim.core.camera import CameraModel
 from sim.core.io import atomic_path, finite_or_none, json_default
-from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
+from sim.world.field_io import resolve_field
+from sim.world.footprint_stats import CellGrid, FieldStatistics, measure_field
 
 DEFAULT_PLOT_GSD_CM = 3.0
 

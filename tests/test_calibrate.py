@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from perception.training.calibrate import binned_miou, fold_logit_bias, main, search_logit_bias
 from perception.erfnet import ERFNet
+from perception.training.calibrate import binned_miou, fold_logit_bias, main, search_logit_bias
 
 
 def _shifted_logits(shift_weed: float, n: int = 4000, seed: int = 0):

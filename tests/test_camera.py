@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from sim.core.camera import CameraModel, ground_footprint_polygon, image_axes, image_to_ground
-from sim.core.pose import Pose
 from sim.core.field import Field
+from sim.core.pose import Pose
 from sim.world.render import (
     clip_planes,
     image_to_field_matrix,

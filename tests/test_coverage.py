@@ -3,8 +3,6 @@ import math
 
 import pytest
 
-from sim.core.pose import Pose
-from sim.core.geometry import Rect
 from planner.coverage import (
     covered_fraction,
     descent_plan,
@@ -14,6 +12,8 @@ from planner.coverage import (
     overlap_area,
 )
 from sim.core.camera import CameraModel
+from sim.core.geometry import Rect
+from sim.core.pose import Pose
 
 CAM = CameraModel()
 H_MAX = CAM.altitude_for_gsd(0.03)  # footprint 14.4 m x 10.8 m

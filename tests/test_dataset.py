@@ -17,12 +17,12 @@ from perception.training.dataset import (
     read_manifest,
     sample_pose,
 )
-from sim.core.geometry import Rect
 from sim.core.camera import CameraModel, image_to_ground
-from sim.core.pose import Pose
-from sim.core.field import Field
-from sim.core.classes import IGNORE
 from sim.core.capture import ground_mask
+from sim.core.classes import IGNORE
+from sim.core.field import Field
+from sim.core.geometry import Rect
+from sim.core.pose import Pose
 
 
 def test_sample_pose_footprint_inside_region():

@@ -10,10 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from sim.core.resources import reference_fields_dir
-from sim.core.field import Field
-
 from sim.core.classes import CROP, IGNORE, SOIL, WEED
+from sim.core.field import Field
+from sim.core.resources import reference_fields_dir
 from sim.world.field_io import (
     DEFAULT_FIELD_SPEC,
     WEEDMAP_DEFAULT_GSD_M,

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from perception.field_map import FieldMap, cell_from_image, footprint_bbox
-from sim.core.classes import UNOBSERVED
 from sim.core.camera import CameraModel, image_to_ground
-from sim.core.pose import Pose
+from sim.core.classes import UNOBSERVED
 from sim.core.field import Field
+from sim.core.pose import Pose
 
 
 def _tiny_field(h: int = 60, w: int = 80, gsd: float = 0.05, block: int = 1) -> Field:

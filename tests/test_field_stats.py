@@ -7,17 +7,20 @@ import math
 import numpy as np
 import pytest
 
+from sim import field_stats
+from sim.core.camera import CameraModel
+from sim.core.classes import CROP, IGNORE, SOIL, WEED
+from sim.core.field import Field
+from sim.core.resources import reference_fields_dir
 from sim.world.footprint_stats import (
-    NO_WEED_THRESHOLD, cell_grid, correlation_length, field_statistics, summarize, weed_correlation,
+    NO_WEED_THRESHOLD,
+    cell_grid,
+    correlation_length,
+    field_statistics,
+    summarize,
+    weed_correlation,
 )
 
-from sim.core.resources import reference_fields_dir
-from sim.core.field import Field
-from sim.core.camera import CameraModel
-
-from sim import field_stats
-
-from sim.core.classes import CROP, IGNORE, SOIL, WEED
 WEEDMAP_003 = reference_fields_dir() / "weedmap-003"
 # At 0.1 m/px the default camera's 3 cm/px footprint (14.4 m x 10.8 m) is 144 x 108 px.
 G = 0.1

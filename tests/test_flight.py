@@ -7,8 +7,8 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim.flight.controller import ControllerGains, SE3Controller
 from sim.core.pose import Pose
+from sim.flight.controller import ControllerGains, SE3Controller
 from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
 from sim.flight.telemetry import COLUMNS, PHASE_CODES, load_npz
 from sim.flight.vehicle import default_params

@@ -7,10 +7,10 @@ be left out of a non-editable install.
 from __future__ import annotations
 
 import ast
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("sim", "planner", "perception")

@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from sim.core.classes import UNOBSERVED
 from perception.metrics import (
     confusion_matrix,
     evaluate,
@@ -14,6 +13,7 @@ from perception.metrics import (
     mean_iou,
     semantic_ratio,
 )
+from sim.core.classes import UNOBSERVED
 
 
 def test_semantic_ratio_default_and_configurable():

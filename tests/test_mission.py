@@ -7,16 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from sim.core.geometry import Rect
-from sim.core.camera import CameraModel
-from sim.core.pose import Pose
-from sim.core.capture import Capture
-from sim.core.field import Field
-from sim.mission.config import MissionConfig
 from perception.regions import observe_region
-from sim.core.capture import pixels_inside
-from sim.world.render import image_to_field_matrix
+from sim.core.camera import CameraModel
+from sim.core.capture import Capture, pixels_inside
+from sim.core.field import Field
+from sim.core.geometry import Rect
+from sim.core.pose import Pose
+from sim.mission.config import MissionConfig
 from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
+from sim.world.render import image_to_field_matrix
 
 
 def _flat_field(width_px=400, height_px=300, gsd=0.01) -> Field:

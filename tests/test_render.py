@@ -11,12 +11,12 @@ import pybullet as p
 import pytest
 
 import sim.world.render as render
-from sim.core.resources import reference_fields_dir
-from sim.flight.vehicle import DEFAULT_URDF_PATH
 from sim.core.camera import CameraModel
-from sim.core.pose import Pose
 from sim.core.field import Field
 from sim.core.io import array_digest
+from sim.core.pose import Pose
+from sim.core.resources import reference_fields_dir
+from sim.flight.vehicle import DEFAULT_URDF_PATH
 from sim.world.ground import (
     TextureCache,
     level_shape,

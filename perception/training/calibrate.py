@@ -24,10 +24,10 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from perception.training.dataset import load_pair, read_manifest, read_summary
 from perception.erfnet import ERFNet
-from perception.training.evaluate import gsd_bin
 from perception.metrics import iou_per_class, mean_iou
+from perception.training.dataset import load_pair, read_manifest, read_summary
+from perception.training.evaluate import gsd_bin
 from perception.weights import load_weights, save_weights
 from sim.core.classes import IGNORE
 

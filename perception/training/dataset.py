@@ -29,14 +29,14 @@ from typing import Callable, Iterator, Sequence
 import cv2
 import numpy as np
 
-from sim.core.io import read_json_object
 from sim.core.camera import CameraModel
-from sim.core.geometry import Rect
-from sim.core.resources import reference_fields_dir
-from sim.core.pose import Pose
-from sim.core.field import Field
-from sim.core.classes import IGNORE
 from sim.core.capture import ground_mask
+from sim.core.classes import IGNORE
+from sim.core.field import Field
+from sim.core.geometry import Rect
+from sim.core.io import read_json_object
+from sim.core.pose import Pose
+from sim.core.resources import reference_fields_dir
 
 SHARED_FIELDS = reference_fields_dir()
 POTATO_NORTH = SHARED_FIELDS / "potato-north"

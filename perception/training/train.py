@@ -34,15 +34,14 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset
 
-from perception.training.dataset import load_pair, read_manifest, read_summary
 from perception.erfnet import ERFNet, count_parameters
-from perception.training.evaluate import score_samples
 from perception.inference import Segmenter, resolve_precision
+from perception.training.dataset import load_pair, read_manifest, read_summary
+from perception.training.evaluate import score_samples
 from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
-from sim.core.io import atomic_path
-from sim.core.field import RGB_BANDS
 from sim.core.classes import IGNORE, WEED
-
+from sim.core.field import RGB_BANDS
+from sim.core.io import atomic_path
 
 
 def enet_class_weights(counts: np.ndarray, c: float = 1.02) -> np.ndarray:

@@ -6,7 +6,8 @@ Field pixel coordinates are continuous, like image pixels: (u, v) with the centr
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dataclass_field
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from functools import cached_property
 
 import numpy as np

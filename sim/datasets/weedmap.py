@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass, field as dataclass_field
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
@@ -31,11 +32,10 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from sim.datasets.http import DEFAULT_BACKOFF_S, DownloadError, fetch_all
-from sim.datasets.mosaic import RebuildError, assemble, crop_to_labels, match_links, place_tiles, row_major, tile_edges
-
 from sim.core.classes import CLASS_NAMES, IGNORE
 from sim.core.field import Field
+from sim.datasets.http import DEFAULT_BACKOFF_S, DownloadError, fetch_all
+from sim.datasets.mosaic import RebuildError, assemble, crop_to_labels, match_links, place_tiles, row_major, tile_edges
 from sim.world.field_io import save_field_folder, weedmap_colour_to_labels
 
 REPO = "viariasv/weedMap"

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import pybullet as p
 
-from sim.flight.controller import ControllerGains, SE3Controller
 from sim.core.pose import Pose
+from sim.flight.controller import ControllerGains, SE3Controller
 from sim.flight.telemetry import PHASE_CODES, Telemetry
 from sim.flight.trajectory import Leg, TrajectoryLimits, trapezoid_time
 from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, VehicleParams, default_params, yaw_from_quaternion

@@ -11,7 +11,8 @@ latency for reproducible runs).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field as dataclass_field
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from typing import Callable, Protocol
 
 import numpy as np

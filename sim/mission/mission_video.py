@@ -15,9 +15,9 @@ import pybullet as p
 
 from perception.field_map import FieldMap
 from sim.core.capture import Capture
+from sim.core.classes import colourise, label_thumbnail
 from sim.core.field import Field
 from sim.mission.video import VideoWriter
-from sim.core.classes import colourise, label_thumbnail
 
 PANEL_W, PANEL_H = 640, 360
 FRAME_SIZE = (2 * PANEL_W, 2 * PANEL_H)

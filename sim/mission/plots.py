@@ -9,8 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.core.io import atomic_path  # noqa: E402
 from sim.core.classes import colourise  # noqa: E402
+from sim.core.io import atomic_path  # noqa: E402
 
 
 def plot_trajectory(

@@ -9,6 +9,7 @@ import numpy as np
 
 from sim.core.io import atomic_path
 
+
 class VideoWriter:
     """Writes RGB frames to an H.264 mp4; the file appears only when close() succeeds."""
 

@@ -22,9 +22,9 @@ import numpy as np
 import pybullet as p
 
 from sim.core.camera import CameraModel, image_axes, image_to_ground
-from sim.core.pose import Pose
-from sim.core.field import Field
 from sim.core.classes import IGNORE
+from sim.core.field import Field
+from sim.core.pose import Pose
 
 RENDERERS = ("auto", "egl", "tiny")
 # Where each renderer's pixel sample lies relative to our pixel centre, corrected in the projection.

@@ -7,9 +7,9 @@ from pathlib import Path
 import pybullet as p
 
 from sim.core.camera import CameraModel, ground_footprint_polygon
-from sim.core.pose import Pose
 from sim.core.capture import Capture
 from sim.core.field import Field
+from sim.core.pose import Pose
 from sim.world.ground import MAX_TILE_PX, Ground
 from sim.world.render import image_to_field_matrix, load_renderer, render_rgb, warp_labels
 
