@@ -4,19 +4,25 @@ World frame as in sim.core.camera: x east, y north, z up; the field is [0, W] x 
 All plans here fly yaw 0 (image right = east, image up = north), so a footprint is the
 axis-aligned rectangle of size CameraModel.footprint(z) centred below the waypoint.
 
-Tiling rule (for the field and for a descent over a parent footprint alike): footprint centres
-lie on a grid of footprint size anchored at the rectangle's start corner (north-west unless
-asked otherwise), with just enough columns and rows to cover the rectangle.  Footprints never
-overlap each other; where the rectangle is not a whole number of footprints, the last column /
-row reaches past the far edge (east / south for a north-west start) - that part of the image
-sees ground outside the rectangle, which is harmless.  A footprint wider than a narrow field
-gives a single column.  Rows run along x and alternate direction (boustrophedon).
+Coverage of a field (coverage_plan): a boustrophedon over the bounding box of the field's data
+(its DataMask), rows along x from the north, alternating direction. Neighbouring footprints
+overlap by 2 x margin_m and the outer ones reach past the data's edges by at least margin_m, so
+that a capture up to margin_m off its waypoint (the flight's capture tolerance) still leaves no
+ground unseen; the grid is centred on the box, with just enough columns and rows for that.
+Waypoints whose footprint holds no data are left out (a WeedMap raster is half no-data), so the
+plan flies the field, not its bounding box. margin_m = 0 is the paper's tiling without overlap.
+
+Descent over a parent footprint (descent_plan): footprints of the lower altitude tile the
+parent's footprint (clipped to the field) without overlap from a start corner; the last column
+/ row may reach past the far edge. Inside the parent region the h_max image has already seen
+everything, so no margin is needed there. Sub-waypoints without data are left out too.
 """
 from __future__ import annotations
 
 import math
 
 from sim.core.camera import CameraModel
+from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
 
@@ -91,13 +97,40 @@ def lawnmower_over_rect(
     return plan
 
 
-def field_lawnmower(
-    camera: CameraModel, width_m: float, height_m: float, altitude_m: float, start_corner: str = "nw"
-) -> list[Pose]:
-    """The field's coverage plan at altitude_m: lawnmower over [0, width_m] x [0, height_m]."""
+def centred_positions(lo: float, hi: float, footprint_m: float, margin_m: float) -> list[float]:
+    """Footprint centres along one axis over [lo, hi]: spaced footprint - 2 margin, centred, the
+    outer footprints reaching past lo and hi by at least margin_m."""
+    spacing = footprint_m - 2.0 * margin_m
+    if not (spacing > 0):
+        raise ValueError(f"coverage margin {margin_m!r} m leaves no footprint of {footprint_m!r} m to tile with")
+    n = max(1, math.ceil((hi - lo) / spacing - _COUNT_TOL))
+    first = 0.5 * (lo + hi) - 0.5 * (n - 1) * spacing
+    return [first + i * spacing for i in range(n)]
+
+
+def coverage_plan(camera: CameraModel, data: DataMask, altitude_m: float, margin_m: float = 0.0) -> list[Pose]:
+    """The field's coverage plan at altitude_m (see the module docstring); empty without data."""
+    if not (margin_m >= 0):
+        raise ValueError(f"coverage margin must be >= 0 m, got {margin_m!r}")
+    box = data.bounds
+    if box is None:
+        return []
+    fw, fh = camera.footprint(altitude_m)
+    xs = centred_positions(box.x0, box.x1, fw, margin_m)
+    ys = centred_positions(box.y0, box.y1, fh, margin_m)[::-1]  # north first
+    plan: list[Pose] = []
+    for j, y in enumerate(ys):
+        row = xs if j % 2 == 0 else xs[::-1]
+        plan.extend(Pose(x, y, altitude_m) for x in row)
+    return [w for w in plan if data.any(footprint_rect(camera, w))]
+
+
+def field_lawnmower(camera: CameraModel, width_m: float, height_m: float, altitude_m: float,
+                    margin_m: float = 0.0) -> list[Pose]:
+    """Coverage of a field with data everywhere in [0, width_m] x [0, height_m]."""
     if not (width_m > 0 and height_m > 0):
         raise ValueError(f"field size must be > 0 m, got width_m={width_m!r}, height_m={height_m!r}")
-    return lawnmower_over_rect(camera, Rect(0.0, 0.0, width_m, height_m), altitude_m, start_corner)
+    return coverage_plan(camera, DataMask.everywhere(width_m, height_m), altitude_m, margin_m)
 
 
 def _path_length(points: list[tuple[float, float, float]]) -> float:
@@ -110,12 +143,14 @@ def descent_plan(
     altitude_m: float,
     next_waypoint: Pose | None = None,
     within: Rect | None = None,
+    data: DataMask | None = None,
 ) -> list[Pose]:
     """Sub-lawnmower at altitude_m covering the footprint of `parent` (a waypoint at a higher altitude).
 
     With `within` (the field's rectangle) only the part of the parent footprint inside it is
     covered: a parent at the field's far edge reaches past it, and looking closer at ground
-    outside the field is wasted flight.
+    outside the field is wasted flight. With `data`, sub-waypoints whose footprint holds no data
+    are left out for the same reason.
 
     Without `next_waypoint` it starts at the north-west corner.  With it, the start corner is the
     one whose sub-plan gives the shortest straight-line path parent -> sub-plan -> next_waypoint
@@ -129,12 +164,17 @@ def descent_plan(
         if clipped is None:
             raise ValueError(f"descent_plan: the footprint {rect} of the parent does not overlap {within}")
         rect = clipped
+
+    def sub_plan(corner: str) -> list[Pose]:
+        sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
+        return sub if data is None else [w for w in sub if data.any(footprint_rect(camera, w))]
+
     if next_waypoint is None:
-        return lawnmower_over_rect(camera, rect, altitude_m, "nw")
+        return sub_plan("nw")
     best: list[Pose] | None = None
     best_len = math.inf
     for corner in _CORNERS:
-        sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
+        sub = sub_plan(corner)
         pts = [(parent.x, parent.y, parent.z)] + [(w.x, w.y, w.z) for w in sub]
         pts.append((next_waypoint.x, next_waypoint.y, next_waypoint.z))
         length = _path_length(pts)

@@ -20,7 +20,8 @@ from typing import Callable
 import numpy as np
 
 from planner.altitudes import AltitudeLevels
-from planner.coverage import descent_plan, field_lawnmower
+from planner.coverage import descent_plan
+from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
 
@@ -140,33 +141,36 @@ def _checked(result: tuple[float, float], what: str) -> tuple[float, float]:
 
 def initialise(
     levels: AltitudeLevels,
-    field_width_m: float,
-    field_height_m: float,
+    plan: list[Pose],
     observe: ObserveFn,
+    within: Rect,
+    data: DataMask | None = None,
     meta: dict | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> InitialisationData:
     """Observe every h_max region of the init field at every level and collect O, I and per-region records.
 
+    plan: the init field's coverage plan at h_max (one region per waypoint); within and data: the
+    field's extent and data mask, which clip the descent plans as in a mission.
     `observe` gets the plan at each level (gsd in m/px): [w_i] at h_max, then the descent plan
     over w_i's footprint at each lower level.  `progress(done, total)` is called per region.
     """
     if len(levels) < 2:
         raise ValueError(f"initialisation needs at least two GSD levels, got {levels.gsd_cm}")
+    if not plan:
+        raise ValueError("initialisation needs at least one h_max waypoint, got an empty plan")
     camera = levels.camera
-    plan = field_lawnmower(camera, field_width_m, field_height_m, levels.h_max)
-    field_rect = Rect(0.0, 0.0, field_width_m, field_height_m)
     regions: list[RegionRecord] = []
     for i, w in enumerate(plan):
         sigmas, mious = [], []
         for h, g in zip(levels.altitudes_m, levels.gsd_cm):
-            sub = [w] if h == levels.h_max else descent_plan(camera, w, h, within=field_rect)
+            sub = [w] if h == levels.h_max else descent_plan(camera, w, h, within=within, data=data)
             s, m = _checked(observe(sub, g / 100.0), f"region {i} at {g} cm/px")
             sigmas.append(s)
             mious.append(m)
         regions.append(RegionRecord(i, w.x, w.y, tuple(levels.altitudes_m), tuple(sigmas), tuple(mious)))
         if progress is not None:
             progress(i + 1, len(plan))
-    info = {"field_width_m": field_width_m, "field_height_m": field_height_m, "camera": asdict(camera)}
+    info = {"field_width_m": within.width, "field_height_m": within.height, "camera": asdict(camera)}
     info.update(meta or {})
     return InitialisationData(tuple(levels.gsd_cm), tuple(levels.altitudes_m), regions, info)

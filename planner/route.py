@@ -1,7 +1,8 @@
 """The mission's route: the coverage plan, with descents inserted as decisions are made.
 
 The route is walked stop by stop. When the decision at a coverage stop is to descend, the
-sub-lawnmower over that stop's footprint (clipped to the field) is inserted right after it, and
+sub-lawnmower over that stop's footprint (clipped to the field, without stops over no-data) is
+inserted right after it, and
 a `Descent` keeps what its stops observe until the last one is in; the conductor then learns from
 it. Observations are opaque to the route (the conductor's captures and predictions).
 """
@@ -12,6 +13,7 @@ from typing import Any, Iterator
 
 from planner.coverage import descent_plan, footprint_rect
 from sim.core.camera import CameraModel
+from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
 
@@ -46,11 +48,13 @@ class Descent:
 class Route:
     """Iterate over the stops; `descend` inserts a descent after the current coverage stop."""
 
-    def __init__(self, coverage: list[Pose], camera: CameraModel, within: Rect | None = None) -> None:
+    def __init__(self, coverage: list[Pose], camera: CameraModel, within: Rect | None = None,
+                 data: DataMask | None = None) -> None:
         if not coverage:
             raise ValueError("Route needs at least one coverage waypoint")
         self.camera = camera
         self.within = within
+        self.data = data
         self._poses: list[Pose] = list(coverage)
         self._kinds: list[str] = [COVERAGE] * len(coverage)
         self._next = 0
@@ -86,7 +90,7 @@ class Route:
         if self.pending is not None:
             raise ValueError("Route.descend: the previous descent is not complete")
         nxt = self._poses[self._next] if self._next < len(self._poses) else None
-        sub = descent_plan(self.camera, stop.pose, altitude_m, nxt, within=self.within)
+        sub = descent_plan(self.camera, stop.pose, altitude_m, nxt, within=self.within, data=self.data)
         self._poses[self._next:self._next] = sub
         self._kinds[self._next:self._next] = [DESCENT] * len(sub)
         self.pending = Descent(parent_image, self.region(stop), sigma_hmax, altitude_m, len(sub))

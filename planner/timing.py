@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Callable, Sequence
 
-from planner.coverage import descent_plan, field_lawnmower
+from planner.coverage import descent_plan
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 
@@ -38,8 +38,6 @@ def descent_time_s(camera: CameraModel, leg_s: LegDuration, h_max: float, h_prim
     return via - path_time_s([parent, nxt], leg_s) + len(sub) * per_image_compute_s
 
 
-def lawnmower_time_s(camera: CameraModel, leg_s: LegDuration, width_m: float, height_m: float,
-                     altitude_m: float, per_image_compute_s: float) -> float:
-    """Mission time of a whole-field lawnmower at altitude_m from its first waypoint: legs + compute."""
-    plan = field_lawnmower(camera, width_m, height_m, altitude_m)
+def plan_time_s(plan: Sequence[Pose], leg_s: LegDuration, per_image_compute_s: float) -> float:
+    """Mission time of a plan from its first waypoint: its legs plus the compute hover at every stop."""
     return path_time_s(plan, leg_s) + len(plan) * per_image_compute_s

@@ -1,9 +1,11 @@
 import itertools
 import math
 
+import numpy as np
 import pytest
 
 from planner.coverage import (
+    coverage_plan,
     covered_fraction,
     descent_plan,
     field_lawnmower,
@@ -12,6 +14,7 @@ from planner.coverage import (
     overlap_area,
 )
 from sim.core.camera import CameraModel
+from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
 
@@ -54,9 +57,11 @@ def test_field_lawnmower_covers_without_overlap(size):
     assert covered_fraction(field, rects, samples=60) == 1.0
     fw, fh = CAM.footprint(H_MAX)
     assert len(plan) == math.ceil(w / fw - 1e-9) * math.ceil(h / fh - 1e-9)
-    # every footprint touches the field (no wasted waypoints)
+    # every footprint touches the field (no wasted waypoints), and the grid is centred on it
     assert all(overlap_area(r, field) > 0 for r in rects)
     assert all(p.z == H_MAX and p.yaw == 0.0 for p in plan)
+    assert min(r.x0 for r in rects) == pytest.approx(w - max(r.x1 for r in rects))
+    assert min(r.y0 for r in rects) == pytest.approx(h - max(r.y1 for r in rects))
 
 
 def test_exact_multiple_has_no_overhang():
@@ -65,13 +70,14 @@ def test_exact_multiple_has_no_overhang():
     assert len(plan) == 6
     union_area = sum(footprint_rect(CAM, p).area for p in plan)
     assert union_area == pytest.approx(6 * fw * fh)
+    assert min(footprint_rect(CAM, p).x0 for p in plan) == pytest.approx(0.0)
     assert max(footprint_rect(CAM, p).x1 for p in plan) == pytest.approx(3 * fw)
 
 
 def test_boustrophedon_order_from_north_west():
     plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)  # 3 columns x 3 rows
     fw, fh = CAM.footprint(H_MAX)
-    assert (plan[0].x, plan[0].y) == pytest.approx((fw / 2, 30.0 - fh / 2))
+    assert (plan[0].x, plan[0].y) == pytest.approx((20.0 - fw, 15.0 + fh))  # the north-west cell of the centred grid
     rows = [plan[i : i + 3] for i in range(0, 9, 3)]
     for j, row in enumerate(rows):
         ys = {round(p.y, 9) for p in row}
@@ -87,7 +93,56 @@ def test_boustrophedon_order_from_north_west():
 
 def test_narrow_field_single_column():
     plan = field_lawnmower(CAM, 5.0, 40.0, H_MAX)
-    assert len({p.x for p in plan}) == 1
+    assert len({p.x for p in plan}) == 1 and plan[0].x == pytest.approx(2.5)
+
+
+def test_margin_keeps_coverage_when_captures_are_off_their_waypoints():
+    """Footprints overlap by 2 margin and reach past the field by margin: captures up to margin
+    off their waypoints still see every point of the field."""
+    margin = 0.1
+    w, h = 60.0, 40.0
+    plan = field_lawnmower(CAM, w, h, H_MAX, margin_m=margin)
+    fw, fh = CAM.footprint(H_MAX)
+    assert len({round(p.x, 6) for p in plan}) == math.ceil(w / (fw - 2 * margin))
+    rng = np.random.default_rng(0)
+    field = Rect(0, 0, w, h)
+    for _ in range(5):
+        shifted = []
+        for p in plan:
+            d = rng.uniform(-1, 1, 2)
+            d *= margin / max(np.linalg.norm(d), 1e-12)  # a capture exactly margin away, any direction
+            shifted.append(footprint_rect(CAM, Pose(p.x + d[0], p.y + d[1], p.z)))
+        assert covered_fraction(field, shifted, samples=120) == 1.0
+    a, b = footprint_rect(CAM, plan[0]), footprint_rect(CAM, plan[1])
+    assert a.x1 - b.x0 == pytest.approx(2 * margin)  # neighbours overlap by twice the margin
+    with pytest.raises(ValueError, match="margin"):
+        field_lawnmower(CAM, w, h, H_MAX, margin_m=8.0)
+
+
+def test_a_one_pixel_field_gets_one_waypoint_over_it():
+    plan = field_lawnmower(CAM, 0.005, 0.005, H_MAX, margin_m=0.1)
+    assert len(plan) == 1 and (plan[0].x, plan[0].y) == pytest.approx((0.0025, 0.0025))
+
+
+def test_coverage_skips_waypoints_without_data():
+    # an L-shaped field in a 60 m x 40 m raster: data only in the west 20 m and the south 12 m
+    cell = 0.5
+    cells = np.zeros((80, 120), bool)
+    cells[:, :40] = True
+    cells[56:, :] = True
+    data = DataMask(cells, cell, 60.0, 40.0)
+    plan = coverage_plan(CAM, data, H_MAX, margin_m=0.1)
+    full = field_lawnmower(CAM, 60.0, 40.0, H_MAX, margin_m=0.1)
+    assert len(plan) < len(full)
+    assert all(data.any(footprint_rect(CAM, p)) for p in plan)
+    assert all(p in plan for p in full if data.any(footprint_rect(CAM, p)))  # only no-data stops are dropped
+    # every data cell is still seen
+    rects = [footprint_rect(CAM, p) for p in plan]
+    ys, xs = np.nonzero(cells)
+    for r, c in zip(ys[::97], xs[::97]):
+        x, y = (c + 0.5) * cell, 40.0 - (r + 0.5) * cell
+        assert any(rc.contains_point(x, y) for rc in rects)
+    assert coverage_plan(CAM, DataMask(np.zeros((4, 4), bool), 1.0, 4.0, 4.0), H_MAX) == []
 
 
 @pytest.mark.parametrize("gsd", [0.01, 0.015, 0.02, 0.025])

@@ -8,7 +8,7 @@ import pytest
 
 from planner.coverage import descent_plan, field_lawnmower, footprint_rect
 from planner.route import COVERAGE, DESCENT, Route
-from planner.timing import descent_time_s, lawnmower_time_s, path_time_s
+from planner.timing import descent_time_s, path_time_s, plan_time_s
 from sim.core.camera import CameraModel
 from sim.core.geometry import Rect
 from sim.flight.trajectory import Leg, TrajectoryLimits
@@ -91,4 +91,4 @@ def test_descent_time_is_positive_and_largest_for_the_finest_level():
 
 def test_lawnmower_time_is_its_legs_plus_compute():
     plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)
-    assert lawnmower_time_s(CAM, leg_s, 40.0, 30.0, H_MAX, 0.5) == pytest.approx(path_time_s(plan, leg_s) + 0.5 * len(plan))
+    assert plan_time_s(plan, leg_s, 0.5) == pytest.approx(path_time_s(plan, leg_s) + 0.5 * len(plan))

@@ -14,6 +14,7 @@ from planner.strategies import (
     make_strategy,
 )
 from sim.core.camera import CameraModel
+from sim.core.geometry import Rect
 
 CAM = CameraModel()
 LEVELS = altitude_levels(CAM)  # 1.0 ... 3.0 cm/px
@@ -49,13 +50,18 @@ def descent_time(h):
 
 @pytest.fixture(scope="module")
 def init_data():
-    return initialise(LEVELS, W, H, FakeObserve(), meta={"field": "fake"})
+    return _initialise(FakeObserve(), meta={"field": "fake"})
+
+
+def _initialise(observe, levels=LEVELS, **kw):
+    plan = field_lawnmower(CAM, W, H, levels.h_max)
+    return initialise(levels, plan, observe, Rect(0.0, 0.0, W, H), **kw)
 
 
 def test_initialise_orchestration(init_data):
     obs = FakeObserve()
     progress = []
-    data = initialise(LEVELS, W, H, obs, progress=lambda d, t: progress.append((d, t)))
+    data = _initialise(obs, progress=lambda d, t: progress.append((d, t)))
     plan = field_lawnmower(CAM, W, H, LEVELS.h_max)
     assert len(data.regions) == len(plan) == 25
     assert progress[-1] == (25, 25)
@@ -104,11 +110,11 @@ def test_initialise_json_round_trip(init_data, tmp_path):
 
 def test_initialise_rejects_bad_observe():
     with pytest.raises(ValueError, match="sigma"):
-        initialise(LEVELS, W, H, lambda wps, g: (1.5, 0.5))
+        _initialise(lambda wps, g: (1.5, 0.5))
     with pytest.raises(ValueError, match="sigma, miou"):
-        initialise(LEVELS, W, H, lambda wps, g: 0.5)
+        _initialise(lambda wps, g: 0.5)
     with pytest.raises(ValueError, match="two GSD levels"):
-        initialise(altitude_levels(CAM, [3.0]), W, H, lambda wps, g: (0.5, 0.5))
+        _initialise(lambda wps, g: (0.5, 0.5), levels=altitude_levels(CAM, [3.0]))
 
 
 def test_make_strategy_names_and_errors(init_data):

@@ -12,7 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
-from sim.core.classes import CLASS_NAMES
+from sim.core.classes import CLASS_NAMES, IGNORE
+from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.io import array_digest
 
@@ -32,6 +33,16 @@ class Field:
     source: str = ""
     license: str = ""
     bands: tuple[str, ...] = RGB_BANDS
+    boundary_m: np.ndarray | None = None  # optional field polygon (x, y) in world metres
+
+    @cached_property
+    def data_mask(self) -> DataMask:
+        """Where the field has data: inside boundary_m when given, else where labels are not IGNORE."""
+        if self.boundary_m is not None:
+            return DataMask.from_polygon(self.boundary_m, self.width_m, self.height_m)
+        if not (self.labels == IGNORE).any():
+            return DataMask.everywhere(self.width_m, self.height_m)
+        return DataMask.from_labels(self.labels, self.gsd_m, IGNORE)
 
     def __post_init__(self) -> None:
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:

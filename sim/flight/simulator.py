@@ -41,6 +41,8 @@ from sim.flight.trajectory import Leg, TrajectoryLimits, trapezoid_time
 from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, VehicleParams, default_params, yaw_from_quaternion
 
 HOVER_PHASES = ("segmentation", "planning")
+CAPTURE_TOLERANCE_M = 0.1
+"""A waypoint is reached (and its image captured) within this distance; coverage plans overlap by it."""
 
 
 class FlightDiverged(RuntimeError):
@@ -79,7 +81,7 @@ class FlightSim:
     """A quadrotor flying waypoint to waypoint in a PyBullet client, on the simulation clock."""
 
     def __init__(self, client: int | None = None, params: VehicleParams | None = None,
-                 limits: TrajectoryLimits | None = None, home=(0.0, 0.0), position_tolerance_m: float = 0.1,
+                 limits: TrajectoryLimits | None = None, home=(0.0, 0.0), position_tolerance_m: float = CAPTURE_TOLERANCE_M,
                  speed_tolerance_mps: float = 0.1, telemetry_rate_hz: float = 20.0,
                  controller_gains: ControllerGains | None = None, max_tilt_deg: float = 60.0,
                  min_altitude_m: float = 0.3, max_tracking_error_m: float = 2.0,

@@ -22,12 +22,12 @@ from perception.inference import Segmenter
 from perception.metrics import evaluate
 from perception.regions import observe_region
 from planner.altitudes import AltitudeLevels, altitude_levels
-from planner.coverage import field_lawnmower
+from planner.coverage import coverage_plan
 from planner.route import COVERAGE, Descent, Route, Stop
 from planner.strategies import Strategy
 from sim.core.capture import Capture
 from sim.core.field import Field
-from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
+from sim.flight.simulator import CAPTURE_TOLERANCE_M, FlightDiverged, FlightSim, LegResult
 from sim.mission.config import MissionConfig
 from sim.mission.offline_init import build_strategy, check_has_ground_truth
 from sim.mission.records import DescentRecord, ImageRecord, MissionResult
@@ -120,8 +120,8 @@ class Mission:
         init_field = self._init_field()
         segmenter = Segmenter(cfg.weights)
         strategy, init_info = build_strategy(cfg, self.levels, init_field, segmenter, self.log)
-        coverage = field_lawnmower(cfg.camera, field.width_m, field.height_m, self.plan_altitude)
-        route = Route(coverage, cfg.camera, within=field.rect)
+        coverage = coverage_plan(cfg.camera, field.data_mask, self.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
+        route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask)
         field_map = FieldMap.for_field(field, cfg.map_cell_m)
         world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
         first = coverage[0]

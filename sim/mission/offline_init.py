@@ -21,10 +21,10 @@ import numpy as np
 from perception.inference import Segmenter
 from perception.regions import observe_region
 from planner.altitudes import AltitudeLevels
-from planner.coverage import field_lawnmower, footprint_rect
+from planner.coverage import coverage_plan, footprint_rect
 from planner.initialisation import InitialisationData, initialise
 from planner.strategies import Strategy, make_strategy
-from planner.timing import descent_time_s, lawnmower_time_s
+from planner.timing import descent_time_s, plan_time_s
 from sim.core.camera import CameraModel
 from sim.core.classes import IGNORE
 from sim.core.field import Field
@@ -32,6 +32,7 @@ from sim.core.geometry import Rect
 from sim.core.io import array_digest, atomic_path, content_key, file_digest
 from sim.core.io import cache_dir as core_cache_dir
 from sim.core.pose import Pose
+from sim.flight.simulator import CAPTURE_TOLERANCE_M
 from sim.flight.trajectory import Leg, TrajectoryLimits
 from sim.mission.config import NOMINAL_COMPUTE_S, MissionConfig
 from sim.world.world import World
@@ -96,7 +97,7 @@ def initialisation_data(
     check_has_ground_truth(field, "init field")
     weights_id = file_digest(segmenter.weights_path) if segmenter.weights_path else "in-memory"
     camera = levels.camera
-    plan = field_lawnmower(camera, field.width_m, field.height_m, levels.h_max)
+    plan = coverage_plan(camera, field.data_mask, levels.h_max, margin_m=CAPTURE_TOLERANCE_M)
     world = World(field, renderer=renderer, cache_dir=cache_dir)
     key = cache_key(field, weights_id, camera, levels, world.renderer)
     cache_file = core_cache_dir(cache_dir) / "init" / f"{field.name}-{key}.json"
@@ -107,7 +108,7 @@ def initialisation_data(
             except ValueError:
                 cache_file.unlink()  # stale or corrupt cache entry: recompute
         observer = RegionObserver(world, segmenter, camera, [footprint_rect(camera, w) for w in plan])
-        data = initialise(levels, field.width_m, field.height_m, observer,
+        data = initialise(levels, plan, observer, field.rect, field.data_mask,
                           meta={"init_field": field.name, "weights_sha256": weights_id, "images": 0},
                           progress=progress)
         data.meta["images"] = observer.images
@@ -136,7 +137,8 @@ def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Fi
 
     def lawnmower_extra_time_s(h: float) -> float:
         """Extra time per h_max region of covering the init field at h instead of h_max."""
-        lm = [lawnmower_time_s(camera, leg_s, init_field.width_m, init_field.height_m, a, per_image) for a in (h, h_max)]
+        lm = [plan_time_s(coverage_plan(camera, init_field.data_mask, a, margin_m=CAPTURE_TOLERANCE_M), leg_s, per_image)
+              for a in (h, h_max)]
         return (lm[0] - lm[1]) / n_regions
 
     strategy = make_strategy(
