@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
-from sim.core.classes import UNOBSERVED
+from sim.core.classes import IGNORE, UNOBSERVED
 from sim.core.field import Field
 
 _OUTSIDE = 255  # border value of the warp: cell centre outside the image
@@ -91,6 +91,7 @@ class FieldMap:
         self.labels = np.full((gh, gw), UNOBSERVED, dtype=np.uint8)
         self.best_gsd = np.full((gh, gw), np.inf, dtype=np.float32)
         self.observations = 0
+        self.labelled: np.ndarray | None = None  # cells with ground truth (set by for_field)
 
     @classmethod
     def for_field(cls, field: Field, cell_m: float | None = None) -> "FieldMap":
@@ -101,7 +102,9 @@ class FieldMap:
             if not (cell_m > 0):
                 raise ValueError(f"cell_m must be > 0 m, got {cell_m!r}")
             k = max(1, int(round(cell_m / field.gsd_m)))
-        return cls(field.height_px, field.width_px, k)
+        fmap = cls(field.height_px, field.width_px, k)
+        fmap.labelled = fmap.ground_truth(field.labels) != IGNORE
+        return fmap
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -145,7 +148,18 @@ class FieldMap:
         return field_labels[k // 2 : gh * k : k, k // 2 : gw * k : k]
 
     def observed_fraction(self) -> float:
-        return float((self.labels != UNOBSERVED).mean())
+        """Share of the cells with ground truth (all cells without it) that some image has seen."""
+        seen = self.labels != UNOBSERVED
+        if self.labelled is None:
+            return float(seen.mean())
+        n = int(self.labelled.sum())
+        return float((seen & self.labelled).sum() / n) if n else 0.0
+
+    def display_labels(self) -> np.ndarray:
+        """The map for showing: cells without ground truth (no data) as IGNORE, never-seen as UNOBSERVED."""
+        if self.labelled is None:
+            return self.labels
+        return np.where(self.labelled, self.labels, np.uint8(IGNORE))
 
     def confusion(self, field_labels: np.ndarray, num_classes: int = 3) -> np.ndarray:
         return confusion_matrix(self.ground_truth(field_labels), self.labels, num_classes)

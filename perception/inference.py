@@ -28,7 +28,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from perception.erfnet import ERFNet, pad_amounts
-from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation
+from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation, weights_bands
+from sim.core.field import RGB_BANDS
 
 PRECISIONS = ("auto", "bf16", "fp32")
 
@@ -106,10 +107,11 @@ def _check_image(img: Any, index: int) -> np.ndarray:
 
 
 class Segmenter:
-    """Segments RGB images with ERFNet on the CPU.
+    """Segments 3-band images with ERFNet on the CPU.
 
     Segmenter(weights=None) loads DEFAULT_WEIGHTS; Segmenter(model=net, normalisation=...) wraps
-    an in-memory network (e.g. a random init in tests or the net being trained).
+    an in-memory network (e.g. a random init in tests or the net being trained). `bands` names
+    the image channels the weights expect (from their metadata; red/green/blue for a model).
     """
 
     def __init__(
@@ -118,6 +120,7 @@ class Segmenter:
         *,
         model: ERFNet | None = None,
         normalisation: dict | None = None,
+        bands: tuple[str, ...] = RGB_BANDS,
         threads: int | None = None,
         precision: str = "auto",
         jit: bool = True,
@@ -130,10 +133,12 @@ class Segmenter:
             self.weights_path: Path | None = Path(weights) if weights is not None else DEFAULT_WEIGHTS
             self.metadata: dict = meta
             norm = meta["input_normalisation"]
+            self.bands = weights_bands(meta)
         else:
             self.weights_path = None
             self.metadata = {}
             norm = normalisation if normalisation is not None else DEFAULT_NORMALISATION
+            self.bands = tuple(bands)
         self.normalisation = validate_normalisation(norm, "Segmenter normalisation")
         self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)
         if self.threads < 1:

@@ -15,9 +15,13 @@ import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
 from sim.core.io import atomic_path, read_json_object, to_json
+from sim.core.field import CIR_BANDS, RGB_BANDS
 from sim.core.resources import assets_dir
 
 DEFAULT_WEIGHTS = assets_dir() / "erfnet_weights.pt"
+CIR_WEIGHTS = assets_dir() / "erfnet_cir_weights.pt"
+WEIGHTS_FOR_BANDS: dict[tuple[str, ...], Path] = {RGB_BANDS: DEFAULT_WEIGHTS, CIR_BANDS: CIR_WEIGHTS}
+"""The shipped weights for each band layout of the input images."""
 FORMAT = "erfnet-state-dict-v1"
 
 # Per-channel mean / std of RGB in [0, 1].  Used when training does not measure its own; the
@@ -39,6 +43,21 @@ def flush_subnormals(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
             value = torch.where(value.abs() < tiny, torch.zeros_like(value), value)
         out[name] = value
     return out
+
+
+def weights_for_bands(bands: tuple[str, ...]) -> Path:
+    """The shipped weights for images with these bands; ValueError naming them when none ship."""
+    key = tuple(bands)
+    if key not in WEIGHTS_FOR_BANDS:
+        known = ", ".join("/".join(b) for b in WEIGHTS_FOR_BANDS)
+        raise ValueError(f"no shipped weights for bands {'/'.join(key)} (shipped: {known}); pass --weights")
+    return WEIGHTS_FOR_BANDS[key]
+
+
+def weights_bands(meta: dict[str, Any]) -> tuple[str, ...]:
+    """The bands a set of weights expects, from its metadata (red/green/blue when not recorded)."""
+    bands = meta.get("bands")
+    return tuple(bands) if bands else RGB_BANDS
 
 
 def metadata_path(weights_path: str | Path) -> Path:

@@ -8,7 +8,7 @@ import pytest
 
 from perception.field_map import FieldMap, cell_from_image, footprint_bbox
 from sim.core.camera import CameraModel, image_to_ground
-from sim.core.classes import UNOBSERVED
+from sim.core.classes import IGNORE, UNOBSERVED
 from sim.core.field import Field
 from sim.core.pose import Pose
 
@@ -116,3 +116,17 @@ def test_bad_input():
         fm.add(np.zeros((3, 3), np.uint8), np.eye(2), 0.01)
     with pytest.raises(ValueError, match="cell_px"):
         FieldMap(10, 10, 0)
+
+
+def test_no_data_cells_are_not_scored_counted_or_shown_as_map():
+    labels = np.zeros((10, 20), np.uint8)
+    labels[:, 10:] = IGNORE  # east half outside the surveyed field
+    field = Field("half", np.zeros((10, 20, 3), np.uint8), labels, 0.1)
+    fm = FieldMap.for_field(field)
+    fm.add(np.zeros((10, 10), np.uint8), np.eye(3), 0.1)  # an image of exactly the west half
+    assert fm.observed_fraction() == 1.0  # every cell with ground truth was seen
+    assert fm.evaluate(field.labels).miou == pytest.approx(1.0)  # soil everywhere labelled: no-data not scored
+    shown = fm.display_labels()
+    assert (shown[:, 10:] == IGNORE).all() and (shown[:, :10] == 0).all()
+    fm.add(np.ones((10, 20), np.uint8), np.eye(3), 0.2)  # a coarser image: the map keeps the finer labels
+    assert (fm.display_labels()[:, 10:] == IGNORE).all()

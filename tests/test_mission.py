@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from perception.regions import observe_region
+from perception.weights import DEFAULT_WEIGHTS, weights_for_bands
 from sim.core.camera import CameraModel
 from sim.core.capture import Capture, pixels_inside
 from sim.core.field import Field
@@ -118,6 +119,46 @@ def test_init_field_without_labels_is_refused(tmp_path, capsys):
     assert rc == EXIT_BAD_INPUT
     assert "no ground-truth labels" in capsys.readouterr().err
     assert not (out / "results.json").exists()
+
+
+def test_fields_and_network_of_different_bands_stop_before_take_off(tmp_path, capsys):
+    from sim.world.field_io import save_field_folder
+
+    rgb = np.full((200, 300, 3), 90, np.uint8)
+    cir = save_field_folder(Field("cir", rgb, np.zeros((200, 300), np.uint8), 0.01, bands=("nir", "red", "green")),
+                            tmp_path / "cir")
+    out = tmp_path / "out"
+    rc = main(["--strategy", "lawnmower", "--field", str(cir), "--weights", str(DEFAULT_WEIGHTS), "--gsd", "3",
+               "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == EXIT_BAD_INPUT and "nir/red/green" in err and "red/green/blue" in err
+    # the init field is checked too, with the weights chosen from the mission field's bands
+    rc = main(["--strategy", "adaptive", "--field", "synthetic:3:6x4", "--init-field", str(cir),
+               "--gsd-levels", "1.0,2.0", "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == EXIT_BAD_INPUT and "--init-field cir" in err and "nir/red/green" in err
+    assert not (out / "results.json").exists()
+
+
+def test_weights_are_chosen_from_the_bands():
+    assert weights_for_bands(("red", "green", "blue")) == DEFAULT_WEIGHTS
+    assert weights_for_bands(("nir", "red", "green")).name == "erfnet_cir_weights.pt"
+    with pytest.raises(ValueError, match="no shipped weights for bands red/edge/nir"):
+        weights_for_bands(("red", "edge", "nir"))
+
+
+def test_a_level_finer_than_the_field_is_refused(capsys, tmp_path):
+    from sim.world.field_io import save_field_folder
+
+    coarse = save_field_folder(Field("coarse", np.full((200, 300, 3), 90, np.uint8), np.zeros((200, 300), np.uint8), 0.02),
+                               tmp_path / "coarse")
+    rc = main(["--strategy", "lawnmower", "--gsd", "1.5", "--field", str(coarse), "--out", str(tmp_path / "o"),
+               "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == EXIT_BAD_INPUT and "--gsd: 1.5 cm/px is finer than --field coarse's own 2 cm/px" in err
+    rc = main(["--strategy", "adaptive", "--gsd-levels", "1,2,3", "--field", str(coarse), "--out", str(tmp_path / "o"),
+               "--no-progress"])
+    assert rc == EXIT_BAD_INPUT and "--gsd-levels: 1 cm/px is finer" in capsys.readouterr().err
 
 
 TINY = ["--field", "synthetic:3:16x10", "--init-field", "synthetic:4:16x10", "--gsd-levels", "1.0,2.0,3.0",

@@ -38,7 +38,7 @@ from perception.erfnet import ERFNet, count_parameters
 from perception.inference import Segmenter, resolve_precision
 from perception.training.dataset import load_pair, read_manifest, read_summary
 from perception.training.evaluate import score_samples
-from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights
+from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights, weights_bands
 from sim.core.classes import IGNORE, WEED
 from sim.core.field import RGB_BANDS
 from sim.core.io import atomic_path
@@ -74,11 +74,6 @@ def measure_normalisation(data_dir: Path, records: list[dict], n: int = 200, see
 def data_bands(data_dir: Path | None) -> list[str]:
     """The channel names of a render folder's images (dataset.json 'bands'; RGB when not recorded)."""
     return list(read_summary(data_dir).get("bands") or RGB_BANDS)
-
-
-def weights_bands(meta: dict) -> list[str]:
-    """The channel names a set of weights expects (metadata 'bands'; RGB when not recorded)."""
-    return list(meta.get("bands") or RGB_BANDS)
 
 
 def label_counts(data_dir: Path, records: list[dict]) -> np.ndarray:
@@ -322,7 +317,7 @@ def train(args: argparse.Namespace) -> dict:
         step, epoch, prior_s, start_batch = 0, 0, 0.0, 0
         # weights trained further keep the input normalisation they were trained with, unless the
         # data has other bands (RGB weights fine-tuned on CIR renders measure their own)
-        same_bands = args.init_weights is not None and weights_bands(init_meta) == data_bands(args.data)
+        same_bands = args.init_weights is not None and list(weights_bands(init_meta)) == data_bands(args.data)
         norm = init_meta["input_normalisation"] if same_bands else measure_normalisation(args.data, records, seed=args.seed)
         counts = label_counts(args.data, records)
         class_w = torch.tensor(enet_class_weights(counts) ** args.class_weight_power, dtype=torch.float32)

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.core.field import Field
+from sim.core.field import RGB_BANDS, Field
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
 
@@ -21,6 +21,7 @@ class Capture:
         convention, see sim.core.camera and sim.core.field).
     gsd_m: metres per pixel on the ground at this altitude.
     time_s: simulation time of the shot (0 where nothing is flown).
+    bands: what the three image channels hold (the field's bands).
     """
 
     rgb: np.ndarray
@@ -29,6 +30,7 @@ class Capture:
     gsd_m: float
     image_to_field: np.ndarray
     time_s: float = 0.0
+    bands: tuple[str, ...] = RGB_BANDS
 
 
 def ground_mask(field: Field, image_to_field: np.ndarray, width: int, height: int, rect: Rect) -> np.ndarray:

@@ -18,7 +18,9 @@ from sim.core.geometry import Rect
 from sim.core.io import array_digest
 
 RGB_BANDS: tuple[str, ...] = ("red", "green", "blue")
-"""What the three image channels hold, in order; a CIR composite is ("nir", "red", "green")."""
+"""What the three image channels hold, in order."""
+CIR_BANDS: tuple[str, ...] = ("nir", "red", "green")
+"""A colour-infrared composite, as the WeedMap RedEdge orthomosaics store it."""
 
 
 @dataclass(frozen=True, eq=False)

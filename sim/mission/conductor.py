@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
+from pathlib import Path
 from typing import Callable, Protocol
 
 import numpy as np
@@ -21,6 +22,7 @@ from perception.field_map import FieldMap
 from perception.inference import Segmenter
 from perception.metrics import evaluate
 from perception.regions import observe_region
+from perception.weights import load_metadata, weights_bands, weights_for_bands
 from planner.altitudes import AltitudeLevels, altitude_levels
 from planner.coverage import coverage_plan
 from planner.route import COVERAGE, Descent, Route, Stop
@@ -117,8 +119,9 @@ class Mission:
         """Load the fields, initialise the strategy, build the route, the map, the world and the flight."""
         cfg = self.config
         field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
+        self._check_resolvable(field, "--field")
         init_field = self._init_field()
-        segmenter = Segmenter(cfg.weights)
+        segmenter = Segmenter(self._weights_for(field, init_field))
         strategy, init_info = build_strategy(cfg, self.levels, init_field, segmenter, self.log)
         coverage = coverage_plan(cfg.camera, field.data_mask, self.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
         route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask)
@@ -140,10 +143,33 @@ class Mission:
             return None
         init_field = resolve_field(self.config.init_field, cache_dir=self.config.cache_dir)
         check_has_ground_truth(init_field, f"--init-field {self.config.init_field}")
+        self._check_resolvable(init_field, "--init-field")
         return init_field
+
+    def _check_resolvable(self, field: Field, role: str) -> None:
+        """Refuse a GSD finer than the field's own: its images would be upsampled texture, detail
+        that is not there, scored as if it were."""
+        finest = min(self.levels.gsd_cm) if self.config.adaptive else 100.0 * self.config.camera.gsd(self.plan_altitude)
+        if finest < 100.0 * field.gsd_m * (1.0 - 1e-9):
+            option = "--gsd" if not self.config.adaptive and self.config.lawnmower_gsd_cm is not None else "--gsd-levels"
+            raise ValueError(f"{option}: {finest:g} cm/px is finer than {role} {field.name}'s own {100 * field.gsd_m:g} cm/px "
+                             "(it would render upsampled texture); use levels of at least the field's GSD")
+
+    def _weights_for(self, field: Field, init_field: Field | None) -> Path:
+        """--weights, or the shipped weights for the field's bands; the network must expect the
+        bands of every field it will see (no silent fallback)."""
+        path = self.config.weights if self.config.weights is not None else weights_for_bands(field.bands)
+        bands = weights_bands(load_metadata(path))
+        for role, f in (("--field", field), ("--init-field", init_field)):
+            if f is not None and tuple(f.bands) != bands:
+                raise ValueError(f"{role} {f.name} has bands {'/'.join(f.bands)}, but the network {path} expects "
+                                 f"{'/'.join(bands)}; choose fields and weights of the same bands")
+        return path
 
     def _segment(self, rig: _Rig, capture: Capture) -> tuple[np.ndarray, float]:
         """The network's labels for the image; the vehicle hovers while it runs."""
+        if capture.bands != rig.segmenter.bands:
+            raise ValueError(f"capture bands {capture.bands} differ from the network's {rig.segmenter.bands}")
         t0 = time.perf_counter()
         prediction = rig.segmenter.segment(capture.rgb)
         segment_s = time.perf_counter() - t0

@@ -92,7 +92,7 @@ class MissionVideo:
     def _map_panel(self) -> np.ndarray:
         if self._map is None or self._field is None:
             return np.zeros((PANEL_H, PANEL_W, 3), np.uint8)
-        thumb, step = label_thumbnail(self._map.labels, PANEL_W, PANEL_H)
+        thumb, step = label_thumbnail(self._map.display_labels(), PANEL_W, PANEL_H)
         image = colourise(thumb)
         u, v = self._field.world_to_pixel(self._uav[0], self._uav[1])
         cell = self._map.cell_px * step

@@ -8,8 +8,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
-from sim.core.classes import colourise  # noqa: E402
+from sim.core.classes import CROP, IGNORE, LABEL_COLOURS, SOIL, UNOBSERVED, WEED, colourise  # noqa: E402
 from sim.core.io import atomic_path  # noqa: E402
 
 
@@ -42,21 +43,29 @@ def plot_trajectory(
     _save(fig, path)
 
 
-def plot_map(path: str | Path, predicted: np.ndarray, truth: np.ndarray, title: str) -> None:
-    """Fused label map (255 = never observed, grey) beside the ground truth."""
-    aspect = truth.shape[1] / max(truth.shape[0], 1)
-    fig, axes = plt.subplots(1, 2, figsize=(2 * 4.5 * min(aspect, 2.5), 4.8), dpi=110)
+def plot_map(path: str | Path, predicted: np.ndarray, truth: np.ndarray, title: str,
+             field_size_m: tuple[float, float]) -> None:
+    """Fused label map beside the ground truth, axes in metres, with the class legend (never
+    observed: dark grey; no data, outside the surveyed field: light grey)."""
+    w, h = field_size_m
+    aspect = w / max(h, 1e-9)
+    fig, axes = plt.subplots(1, 2, figsize=(2 * 4.5 * min(max(aspect, 0.6), 2.5), 5.4), dpi=110)
     for ax, labels, name in zip(axes, (predicted, truth), ("fused map", "ground truth")):
-        ax.imshow(colourise(labels), interpolation="nearest")
+        ax.imshow(colourise(labels), interpolation="nearest", extent=(0.0, w, 0.0, h))
         ax.set_title(name)
-        ax.set_xticks([])
-        ax.set_yticks([])
+        ax.set_xlabel("x east (m)")
+        ax.set_ylabel("y north (m)")
+    names = {SOIL: "soil", CROP: "crop", WEED: "weed", UNOBSERVED: "never observed", IGNORE: "no data"}
+    handles = [Patch(facecolor=LABEL_COLOURS[k] / 255.0, edgecolor="0.3", label=v) for k, v in names.items()]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False)
     fig.suptitle(title)
-    _save(fig, path)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    _save(fig, path, tight=False)
 
 
-def _save(fig: plt.Figure, path: str | Path) -> None:
-    fig.tight_layout()
+def _save(fig: plt.Figure, path: str | Path, tight: bool = True) -> None:
+    if tight:
+        fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)

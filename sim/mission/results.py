@@ -98,8 +98,8 @@ def write_outputs(result: MissionResult, out_dir: str | Path) -> Path:
     gsd = np.array([r.gsd_cm for r in result.images])
     plot_trajectory(out / "trajectory.png", positions, caps, gsd, (result.field.width_m, result.field.height_m), title)
     fmap = result.field_map
-    shown = [label_thumbnail(labels, 1600, 1600)[0] for labels in (fmap.labels, fmap.ground_truth(result.field.labels))]
-    plot_map(out / "map.png", *shown, title)
+    shown = [label_thumbnail(labels, 1600, 1600)[0] for labels in (fmap.display_labels(), fmap.ground_truth(result.field.labels))]
+    plot_map(out / "map.png", *shown, title, (result.field.width_m, result.field.height_m))
     flight.telemetry.save_npz(out / "telemetry.npz")
     flight.telemetry.save_csv(out / "telemetry.csv")
     path = out / RESULTS_FILE

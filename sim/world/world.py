@@ -59,7 +59,8 @@ class World:
         rgb = render_rgb(self.client, self.renderer, camera, pose)
         h2f = image_to_field_matrix(self.field, camera, pose)
         labels = warp_labels(self.field.labels, h2f, camera.image_width_px, camera.image_height_px)
-        return Capture(rgb=rgb, labels=labels, pose=pose, gsd_m=gsd, image_to_field=h2f, time_s=float(time_s))
+        return Capture(rgb=rgb, labels=labels, pose=pose, gsd_m=gsd, image_to_field=h2f, time_s=float(time_s),
+                       bands=self.field.bands)
 
     def close(self) -> None:
         """Unload the renderer plugin and disconnect (idempotent)."""
