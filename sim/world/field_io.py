@@ -27,9 +27,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.core.io import atomic_dir, read_json_object, to_json
-from sim.core.field import RGB_BANDS, Field
 from sim.core.classes import CLASS_NAMES, CROP, IGNORE, SOIL, WEED
+from sim.core.field import RGB_BANDS, Field
+from sim.core.io import atomic_dir, read_json_object, to_json
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
 # flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.
@@ -397,12 +397,20 @@ def weedmap_colour_to_labels(colour_rgb: np.ndarray, path: str | Path = "<array>
 # --------------------------------------------------------------------------------------------
 # specs
 
-_SYNTH = re.compile(r"^synthetic:(\d+)(?::(\d+(?:\.\d*)?)x(\d+(?:\.\d*)?))?$")
+_SYNTH = re.compile(
+    r"^synthetic:(?P<seed>\d+)"
+    r"(?::(?P<w>\d+(?:\.\d*)?)x(?P<h>\d+(?:\.\d*)?))?"  # WxH in metres: starts with a digit
+    r"(?::(?P<preset>[A-Za-z][A-Za-z0-9_-]*))?$"  # a preset name: starts with a letter
+)
+SYNTHETIC_SYNTAX = ("'synthetic:SEED[:WxH][:PRESET]' (e.g. synthetic:0, synthetic:7:30x20, synthetic:0:60x40:classic, "
+                    "synthetic:7:patchy)")
 
 
 def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m: float | None = None) -> Field:
-    """A Field from a spec: a field folder, a WeedMap folder ('<path>' or '<path>#00X'),
-    'synthetic:SEED' (the default 60 m x 40 m procedural field) or 'synthetic:SEED:WxH' (metres).
+    """A Field from a spec: a field folder, a WeedMap folder ('<path>' or '<path>#00X'), or a
+    procedural field 'synthetic:SEED[:WxH][:PRESET]': SEED an integer, WxH the size in metres
+    (default 60x40), PRESET a named FieldConfig of sim.world.procedural (default 'patchy';
+    'classic' is the field of the generator before presets).
 
     Procedural fields come from the disk cache (UAVSIM_CACHE or <repo>/cache) when present.
     """
@@ -412,13 +420,17 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
     if spec.startswith("synthetic"):
         m = _SYNTH.match(spec)
         if not m:
-            raise ValueError(f"bad synthetic field spec {spec!r}: expected 'synthetic:SEED' or 'synthetic:SEED:WxH' (metres, e.g. synthetic:7:30x20)")
-        from sim.world.procedural import DEFAULT_HEIGHT_M, DEFAULT_WIDTH_M, load_or_generate
+            raise ValueError(f"bad synthetic field spec {spec!r}: expected {SYNTHETIC_SYNTAX}, WxH in metres")
+        from sim.world.procedural import DEFAULT_HEIGHT_M, DEFAULT_PRESET, DEFAULT_WIDTH_M, PRESETS, load_or_generate
 
-        seed = int(m.group(1))
-        w = float(m.group(2)) if m.group(2) else DEFAULT_WIDTH_M
-        h = float(m.group(3)) if m.group(3) else DEFAULT_HEIGHT_M
-        return load_or_generate(seed, w, h, cache_dir=cache_dir)
+        preset = m.group("preset") or DEFAULT_PRESET
+        if preset not in PRESETS:
+            raise ValueError(f"synthetic field spec {spec!r}: unknown preset {preset!r}; known presets: "
+                             f"{', '.join(sorted(PRESETS))} (syntax {SYNTHETIC_SYNTAX})")
+        seed = int(m.group("seed"))
+        w = float(m.group("w")) if m.group("w") else DEFAULT_WIDTH_M
+        h = float(m.group("h")) if m.group("h") else DEFAULT_HEIGHT_M
+        return load_or_generate(seed, w, h, cache_dir=cache_dir, config=PRESETS[preset])
     path_str, field_id = spec, None
     if "#" in spec:
         path_str, field_id = spec.rsplit("#", 1)

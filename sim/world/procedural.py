@@ -8,13 +8,30 @@ three layers:
    low sun, times an albedo of moist/dry patches, stones and per-pixel grain;
 2. plants: sugar-beet rosettes in rows (individual convex leaf blades with petiole and midrib,
    lit and shaded halves, golden-angle phyllotaxis, gaps) and weeds of four kinds (broad-leaf
-   rosettes, grass blades, cotyledon seedlings, dark crop-like dicots) whose density follows a
-   thresholded low-frequency noise field times a cluster (Thomas) process, some inside the rows;
+   rosettes, grass blades, cotyledon seedlings, dark crop-like dicots) placed by a cluster
+   (Thomas) process whose parent intensity follows a weed density map, some inside the rows;
 3. light: plant shadows on the soil, mild illumination variation and a slight optical blur.
+
+The knobs are a FieldConfig; PRESETS names the useful ones (spec 'synthetic:SEED[:WxH][:PRESET]'):
+
+- "patchy" (the default): a young, uneven commercial field, calibrated against the footprint
+  statistics of the WeedMap sugar-beet fields (see tests/test_field_calibration.py): bare
+  headlands at both row ends (with their own weeds and turning tracks, no drill slits), thin
+  stands and emergence gaps where a smooth random field (range ~20 m) is high, a gentle vigour
+  trend across the field, and aggregated weeds: an infestation field of ~25 m range that is zero
+  on 78 % of the area, sparse weeds on the rest and discrete ragged patches of 0.5-6 m radius
+  and log-uniform peak density where it is high, clumped at 0.4-1 m, scaled to a set weed
+  pressure;
+- "plots": the same with an experimental plot grid (blocks of 12 rows x 12 m between bare
+  alleys, each with its own weed control factor and vigour), like the trials WeedMap was flown over;
+- "classic": the generator as it was before presets (even stand, weeds in thresholded noise
+  patches everywhere, no headlands); it reproduces those rasters bit for bit.
 
 Plants are drawn into a uint8 "paint" raster whose value is a palette index; the label raster is
 a lookup of that index, so labels are pixel-exact: a pixel's label is the class of whatever was
-drawn last there.  Generation is deterministic in (seed, size, GSD, FieldConfig, GENERATOR_VERSION).
+drawn last there.  Generation is deterministic in (seed, size, GSD, FieldConfig, GENERATOR_VERSION):
+random streams 0-5 of the seed are generator v1's, the field-scale features draw from streams
+of their own.
 """
 from __future__ import annotations
 
@@ -26,11 +43,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from sim.core.classes import CLASS_NAMES, CROP, SOIL, WEED
 from sim.core.field import Field
 from sim.core.io import atomic_dir, content_key
 from sim.core.io import cache_dir as core_cache_dir
-
-from sim.core.classes import CLASS_NAMES, CROP, SOIL, WEED
 
 GENERATOR_VERSION = 1
 DEFAULT_WIDTH_M = 60.0
@@ -50,8 +66,14 @@ _ONE = 1 << _SHIFT
 
 @dataclass(frozen=True)
 class FieldConfig:
-    """Knobs of the generator (metres unless named otherwise).  Part of the cache key."""
+    """Knobs of the generator (metres unless named otherwise).  Part of the cache key.
 
+    The defaults are the "patchy" preset, the default field; PRESETS holds the named presets
+    (`preset_config(name)`).  A zero or empty value switches a field-scale feature off: the
+    "classic" preset has all of them off and reproduces generator v1 bit for bit.
+    """
+
+    preset: str = "patchy"  # the name the field and its source carry
     row_spacing_m: float = 0.50
     row_angle_max_deg: float = 3.0  # the field's row direction is drawn from +-this around east
     row_wander_m: float = 0.04  # amplitude of the slow lateral wander of all rows
@@ -61,18 +83,110 @@ class FieldConfig:
     plant_spacing_jitter: float = 0.22  # relative standard deviation of in-row spacing
     plant_lateral_jitter_m: float = 0.012
     gap_probability: float = 0.09  # missing plant probability (gaps come in runs)
-    plant_diameter_m: tuple[float, float] = (0.05, 0.27)
+    plant_diameter_m: tuple[float, float] = (0.05, 0.23)  # a young crop (classic: 0.05-0.27)
+    plant_size_mean: float = 0.62  # relative plant size: mean + vigor x smooth field + sd x noise
+    plant_size_vigor: float = 0.2  # classic: 0.13
+    plant_size_sd: float = 0.17
     tramline_rows: int = 24  # a pair of wheel tracks every this many rows
     track_width_m: float = 0.38
     track_gauge_m: float = 1.5
-    weed_patch_fraction: float = 0.28  # share of the area inside dense weed patches
-    weed_patch_density_m2: float = 180.0  # weeds per m^2 at the core of a patch
-    weed_sparse_density_m2: float = 4.0  # weeds per m^2 in the sparse (not weed-free) areas
-    weed_sparse_fraction: float = 0.55  # share of the area with sparse weeds; the rest is weed-free
-    weed_in_row_fraction: float = 0.3  # weeds snapped into a crop row
-    weed_diameter_m: tuple[float, float] = (0.01, 0.08)
+    # stand (off when stand_loss_max is 0): plants are lost (emergence gaps, thin stands) where a
+    # smooth random field of this range exceeds its (1 - stand_loss_fraction) quantile, up to
+    # stand_loss_max of them; the survivors there are smaller by up to stand_size_loss
+    stand_range_m: float = 20.0
+    stand_loss_fraction: float = 0.45
+    stand_loss_max: float = 0.85
+    stand_size_loss: float = 0.3
+    vigor_trend: float = 0.5  # relative plant size gradient end to end across the field (soil, drainage), random direction
+    # bare headlands at both ends of the rows (west and east), drawn from this width range and
+    # capped at headland_max_share of the field width each; (0, 0): none
+    headland_m: tuple[float, float] = (4.0, 8.0)
+    headland_max_share: float = 0.13
+    headland_weed_density_m2: float = 20.0  # weeds per m^2 on the headlands (times a smooth field)
+    # weeds.  "classic": thresholded noise patches (weed_patch_fraction, weed_patch_density_m2)
+    # plus sparse areas; "patchy": a smooth infestation field of range weed_range_m, zero on
+    # weed_free_fraction of the area, sparse weeds where it is positive and discrete patches of
+    # log-uniform radius and peak density, placed where it is high
+    weed_model: str = "patchy"
+    weed_patch_fraction: float = 0.28  # classic: share of the area inside dense weed patches
+    weed_patch_density_m2: float = 180.0  # classic: weeds per m^2 at the core of a patch
+    weed_sparse_density_m2: float = 100.0  # weeds per m^2 in the sparse areas (patchy: at one unit of infestation; classic: 4)
+    weed_sparse_fraction: float = 0.55  # classic: share of the area with sparse weeds; the rest is weed-free
+    weed_range_m: float = 25.0
+    weed_free_fraction: float = 0.78
+    weed_background_m2: float = 0.1  # a rare stray weed anywhere
+    # patchy, > 0: the density is scaled towards this field mean (the weed pressure) by a factor
+    # clipped to [0.5, 2], which evens out the seeds of a large field and leaves a small one its luck
+    weed_mean_density_m2: float = 50.0
+    weed_patches_ha: float = 50.0
+    weed_patch_radius_m: tuple[float, float] = (0.5, 6.0)
+    weed_patch_peak_m2: tuple[float, float] = (150.0, 1500.0)
+    weed_in_row_fraction: float = 0.2  # weeds snapped into a crop row (classic: 0.3)
+    weed_diameter_m: tuple[float, float] = (0.01, 0.10)  # classic: 0.01-0.08
+    # parent shares of broad-leaf rosettes, grass, cotyledon seedlings (in clusters of ~10) and
+    # dark crop-like dicots (classic: 0.32, 0.22, 0.26, 0.20: half of all weeds are seedlings)
+    weed_kind_weights: tuple[float, float, float, float] = (0.38, 0.24, 0.12, 0.26)
+    weed_clumping: float = 0.5  # patchy: log-amplitude of the 0.4-1 m clumping of weed density
+    # experimental plots (off when plot_length_m is 0): blocks of plot_rows rows x plot_length_m
+    # between the headlands, separated by bare alleys across the rows; each plot draws a weed
+    # control factor from plot_weed_factors and a crop vigour offset (sd plot_vigor_sd)
+    plot_length_m: float = 0.0
+    plot_rows: int = 12
+    plot_alley_m: float = 1.2
+    plot_weed_factors: tuple[float, ...] = (0.05, 0.25, 1.0, 1.0, 2.0)
+    plot_vigor_sd: float = 0.1
     stones_m2: float = 5.0
     sun_azimuth_deg: float | None = None  # None: drawn from the seed
+
+
+DEFAULT_PRESET = "patchy"
+PRESETS: dict[str, FieldConfig] = {
+    # generator v1 as it was: even weeds and stand, no headlands (synthetic:SEED before presets)
+    "classic": FieldConfig(
+        preset="classic", plant_diameter_m=(0.05, 0.27), plant_size_vigor=0.13, stand_loss_max=0.0, vigor_trend=0.0,
+        headland_m=(0.0, 0.0), headland_weed_density_m2=0.0, weed_model="classic", weed_sparse_density_m2=4.0,
+        weed_mean_density_m2=0.0, weed_diameter_m=(0.01, 0.08), weed_kind_weights=(0.32, 0.22, 0.26, 0.20),
+        weed_in_row_fraction=0.3,
+    ),
+    # the default: a young, uneven commercial field (headlands, thin stands, aggregated weeds)
+    "patchy": FieldConfig(),
+    # the default plus an experimental plot grid with different weed control and vigour
+    "plots": FieldConfig(preset="plots", plot_length_m=12.0),
+}
+
+
+def preset_config(name: str) -> FieldConfig:
+    """The FieldConfig of a named preset; ValueError naming the known ones otherwise."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown procedural field preset {name!r}: known presets are {', '.join(sorted(PRESETS))}")
+    return PRESETS[name]
+
+
+def _config(config: FieldConfig | str | None) -> FieldConfig:
+    if config is None:
+        return PRESETS[DEFAULT_PRESET]
+    if isinstance(config, str):
+        return preset_config(config)
+    if not isinstance(config, FieldConfig):
+        raise TypeError(f"config must be a FieldConfig, a preset name or None, got {type(config).__name__}")
+    c = config
+    problems = []
+    if c.weed_model not in ("classic", "patchy"):
+        problems.append(f"weed_model must be 'classic' or 'patchy', got {c.weed_model!r}")
+    for name in ("weed_free_fraction", "stand_loss_fraction", "stand_loss_max", "headland_max_share"):
+        if not 0.0 <= getattr(c, name) <= 1.0:
+            problems.append(f"{name} must be in [0, 1], got {getattr(c, name)!r}")
+    for name, positive in (("headland_m", False), ("weed_patch_radius_m", True), ("weed_patch_peak_m2", True)):
+        lo, hi = getattr(c, name)
+        if not ((lo > 0 if positive else lo >= 0) and lo <= hi):
+            problems.append(f"{name} must be a range ({'0 <' if positive else '0 <='} lo <= hi), got {getattr(c, name)!r}")
+    if len(c.weed_kind_weights) != 4 or min(c.weed_kind_weights) < 0 or sum(c.weed_kind_weights) <= 0:
+        problems.append(f"weed_kind_weights must be 4 weights >= 0 with a positive sum, got {c.weed_kind_weights!r}")
+    if c.plot_length_m > 0 and (c.plot_rows < 1 or c.plot_alley_m < 0 or not c.plot_weed_factors):
+        problems.append("plots need plot_rows >= 1, plot_alley_m >= 0 and at least one plot_weed_factors value")
+    if problems:
+        raise ValueError("bad FieldConfig: " + "; ".join(problems))
+    return c
 
 
 # --------------------------------------------------------------------------------------------
@@ -222,6 +336,88 @@ def _make_rows(rng: np.random.Generator, cfg: FieldConfig, w: int, h: int, gsd: 
     return _Rows(theta, c0, spacing, offsets, amp, length, phase, a.min() - spacing, a.max() + spacing)
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """Field-scale structure of the non-classic presets (full-raster pixels): bare headlands at
+    the west and east ends of the rows and an optional plot grid between them."""
+
+    west_px: float  # crop-free west headland: u < west_px (+ a per-row jitter)
+    east_px: float  # crop-free east headland: u > east_px (+ a per-row jitter)
+    row_jitter: np.ndarray  # (n_rows, 2) per-row shift of the west / east sowing ends, px
+    plot_len_px: float  # 0: no plots
+    plot_period_px: float
+    plot_rows: int
+    plot_k0: int
+    plot_weed: np.ndarray  # (n_along, n_across) weed control factor per plot
+    plot_vigor: np.ndarray  # (n_along, n_across) relative plant size offset per plot
+    trend: tuple[float, float, float]  # plant size offset = gu * u + gv * v + g0 (a plane, vigor_trend end to end)
+
+    @property
+    def has_plots(self) -> bool:
+        return self.plot_len_px > 0
+
+    def headland(self, u: np.ndarray, k: np.ndarray | None = None) -> np.ndarray:
+        """Whether points (u px, optionally of row k) lie on a headland."""
+        if k is None:
+            return (u < self.west_px) | (u > self.east_px)
+        kk = np.clip(k, 0, len(self.row_jitter) - 1)
+        return (u < self.west_px + self.row_jitter[kk, 0]) | (u > self.east_px + self.row_jitter[kk, 1])
+
+    def alley(self, u: np.ndarray) -> np.ndarray:
+        """Whether points lie in a bare alley between plots (never on a headland)."""
+        if not self.has_plots:
+            return np.zeros(np.shape(u), bool)
+        x = np.asarray(u, float) - self.west_px
+        return (x >= 0) & (u <= self.east_px) & (np.mod(x, self.plot_period_px) >= self.plot_len_px)
+
+    def plot_index(self, u: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        na, nk = self.plot_weed.shape
+        ia = np.clip(np.floor((np.asarray(u, float) - self.west_px) / self.plot_period_px).astype(np.int64), 0, na - 1)
+        ik = np.clip(np.floor_divide(np.asarray(k, np.int64) - self.plot_k0, self.plot_rows), 0, nk - 1)
+        return ia, ik
+
+
+def _make_layout(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float) -> _Layout:
+    lo, hi = cfg.headland_m
+    cap = cfg.headland_max_share * w * gsd
+    west = min(cap, rng.uniform(lo, hi)) / gsd if hi > 0 else -1e9
+    east = w - min(cap, rng.uniform(lo, hi)) / gsd if hi > 0 else 1e9
+    n_rows = len(rows.offsets)
+    jitter = rng.normal(0.0, 0.12 / gsd, (n_rows, 2)) if hi > 0 else np.zeros((n_rows, 2))
+    if cfg.plot_length_m > 0:
+        plot_len = cfg.plot_length_m / gsd
+        period = plot_len + cfg.plot_alley_m / gsd
+        span = (min(east, w) - max(west, 0.0))
+        na = max(1, int(math.ceil(span / period)))
+        nk = n_rows // max(1, cfg.plot_rows) + 2
+        k0 = int(rng.integers(0, max(1, cfg.plot_rows))) - cfg.plot_rows
+        factors = np.asarray(cfg.plot_weed_factors or (1.0,), float)
+        weed = rng.choice(factors, size=(na, nk))
+        vigor = rng.normal(0.0, cfg.plot_vigor_sd, (na, nk))
+        west_eff = max(west, 0.0)
+    else:
+        plot_len = period = 0.0
+        k0, weed, vigor = 0, np.ones((1, 1)), np.zeros((1, 1))
+        west_eff = west
+    ang = rng.uniform(0.0, 2.0 * math.pi)
+    du, dv = math.cos(ang), math.sin(ang)
+    extent = abs(du) * w + abs(dv) * h  # the field's length along the trend direction
+    gu, gv = cfg.vigor_trend * du / extent, cfg.vigor_trend * dv / extent
+    trend = (gu, gv, -0.5 * (gu * w + gv * h))
+    return _Layout(float(west_eff), float(east), jitter, float(plot_len), float(period), max(1, cfg.plot_rows), k0, weed, vigor,
+                   trend)
+
+
+def _stand_loss(rng: np.random.Generator, cfg: FieldConfig, h: int, w: int, gsd: float) -> np.ndarray:
+    """Share of plants lost on a 0.25 m grid: smooth thin-stand areas with emergence gaps in them."""
+    cell = 0.25
+    gh, gw = max(4, int(math.ceil(h * gsd / cell))), max(4, int(math.ceil(w * gsd / cell)))
+    rc = cfg.stand_range_m / cell
+    z = _fbm(rng, (gh, gw), [rc, 0.35 * rc, 1.5 / cell], [1.0, 0.5, 0.45])
+    t = float(np.quantile(z, 1.0 - cfg.stand_loss_fraction))  # this field's quantile: the share holds on every seed
+    return (cfg.stand_loss_max * np.clip((z - t) / 0.9, 0.0, 1.0) ** 0.7).astype(np.float32)
+
+
 def _leaf_polygons(
     cu: np.ndarray, cv: np.ndarray, ang: np.ndarray, start: np.ndarray, length: np.ndarray,
     width: np.ndarray, widest: np.ndarray, n_side: int = 7, rng: np.random.Generator | None = None,
@@ -289,11 +485,13 @@ def _sun(rng: np.random.Generator, cfg: FieldConfig) -> tuple[float, float]:
 
 
 def _soil_and_light(
-    rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float, sun: tuple[float, float]
+    rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float, sun: tuple[float, float],
+    layout: _Layout | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Soil colour (full res, uint8 x3, before shading), soil brightness and plant brightness.
 
-    Brightness rasters are uint8 with 128 = 1.0, at full resolution.
+    Brightness rasters are uint8 with 128 = 1.0, at full resolution.  With a layout, the drill
+    slits stop at the headlands and alleys, and the headlands get turning tracks along them.
     """
     # work resolution about 1 cm/px for the soil relief
     f = max(1, int(round(0.01 / gsd)))
@@ -347,6 +545,8 @@ def _soil_and_light(
                 p1 = np.stack(rows.to_uv(bar_a, cb + 0.45 * track_w), axis=-1) / f
                 bars = np.stack([p0, pm, p1], axis=1)
                 cv2.polylines(tread, list(_to_fixed(bars)), False, 255, max(1, int(round(0.02 / wpx))), cv2.LINE_8, _SHIFT)
+    if layout is not None:
+        _headland_soil(layout, cfg, slits, tracks, f, gsd)
     slits_f = cv2.GaussianBlur(slits, (0, 0), max(0.8, 0.015 / wpx)).astype(np.float32)
     slits_f *= np.float32(1.0 / 255.0)
     tracks_f = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx)).astype(np.float32)
@@ -402,6 +602,24 @@ def _soil_and_light(
     return colour, soil_full, veg_full
 
 
+def _headland_soil(layout: _Layout, cfg: FieldConfig, slits: np.ndarray, tracks: np.ndarray, f: int, gsd: float) -> None:
+    """No drill slits on the headlands and alleys; wheel tracks along the headlands (work raster, f px per work px)."""
+    hh, ww = slits.shape
+    u = (np.arange(ww) + 0.5) * f
+    bare = layout.headland(u) | layout.alley(u)
+    slits[:, bare] = 0
+    th = max(1, int(round(cfg.track_width_m / gsd / f)))
+    gauge = cfg.track_gauge_m / gsd
+    for lo, hi in ((0.0, layout.west_px), (layout.east_px, ww * f)):
+        lo, hi = max(lo, 0.0), min(hi, ww * f)
+        if hi - lo < gauge + cfg.track_width_m / gsd:
+            continue
+        mid = 0.5 * (lo + hi)
+        for x in (mid - 0.5 * gauge, mid + 0.5 * gauge):
+            xi = int(round(x / f))
+            cv2.line(tracks, (xi, 0), (xi, hh - 1), 255, th, cv2.LINE_8)
+
+
 def _crack_lines(rng: np.random.Generator, shape: tuple[int, int], cell_px: float, width: float) -> np.ndarray:
     """Ridged noise: exp(-(n / width)^2) of a smooth noise n, bright along its zero set.
 
@@ -429,8 +647,16 @@ def _draw_stones(rng: np.random.Generator, cfg: FieldConfig, paint: np.ndarray, 
         cv2.ellipse(paint, (int(u[i] * _ONE), int(v[i] * _ONE)), axes, float(ang[i]), 0, 360, int(shade[i]), -1, cv2.LINE_8, _SHIFT)
 
 
-def _crop_plants(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float) -> dict[str, np.ndarray]:
-    """Positions, radii and looks of all sugar-beet plants (pixels)."""
+def _crop_plants(
+    rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float,
+    layout: _Layout | None = None, stand: np.ndarray | None = None, stand_rng: np.random.Generator | None = None,
+) -> dict[str, np.ndarray]:
+    """Positions, radii and looks of all sugar-beet plants (pixels).
+
+    With a layout, no plants on the headlands and alleys and a per-plot size offset; with a stand
+    loss grid, plants are dropped with its probability (drawn from stand_rng, so that the
+    crop stream stays that of the classic preset) and the survivors there are smaller.
+    """
     vigor_grid = _fbm(rng, (max(4, int(h * gsd / 0.5)), max(4, int(w * gsd / 0.5))), [24.0, 8.0, 2.0], [1.0, 0.6, 0.3])
     sp = cfg.plant_spacing_m / gsd
     us, vs, ks = [], [], []
@@ -455,9 +681,32 @@ def _crop_plants(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int
         keep = (u > -0.15 / gsd) & (u < w + 0.15 / gsd) & (v > -0.15 / gsd) & (v < h + 0.15 / gsd)
         us.append(u[keep]); vs.append(v[keep]); ks.append(np.full(int(keep.sum()), k))
     u = np.concatenate(us); v = np.concatenate(vs)
+    extra = None
+    if layout is not None or stand is not None:
+        k = np.concatenate(ks)
+        keep = np.ones(len(u), bool)
+        if layout is not None:
+            keep &= ~(layout.headland(u, k) | layout.alley(u))
+        if stand is not None:
+            loss = _sample(stand, np.clip(u, 0, w - 1), np.clip(v, 0, h - 1), (h, w))
+            keep &= stand_rng.random(len(u)) >= loss
+        u, v, k = u[keep], v[keep], k[keep]
+        extra = np.zeros(len(u))
+        if stand is not None:
+            loss = _sample(stand, np.clip(u, 0, w - 1), np.clip(v, 0, h - 1), (h, w))
+            extra -= cfg.stand_size_loss * loss / max(cfg.stand_loss_max, 1e-9)
+        if layout is not None:
+            gu, gv, g0 = layout.trend
+            extra += gu * u + gv * v + g0
+            if layout.has_plots:
+                ia, ik = layout.plot_index(u, k)
+                extra += layout.plot_vigor[ia, ik]
     n = len(u)
     vig = _sample(vigor_grid, np.clip(u, 0, w - 1), np.clip(v, 0, h - 1), (h, w))
-    size_frac = np.clip(0.62 + 0.13 * vig + 0.17 * rng.standard_normal(n), 0.03, 1.0)
+    size = cfg.plant_size_mean + cfg.plant_size_vigor * vig + cfg.plant_size_sd * rng.standard_normal(n)
+    if extra is not None:
+        size = size + extra
+    size_frac = np.clip(size, 0.03, 1.0)
     dmin, dmax = cfg.plant_diameter_m
     radius = 0.5 * (dmin + (dmax - dmin) * size_frac) / gsd
     n_leaves = np.clip(np.rint(4 + 9 * size_frac + rng.normal(0, 1.2, n)), 4, 14).astype(np.int64)
@@ -516,6 +765,71 @@ def _weed_density(rng: np.random.Generator, cfg: FieldConfig, h: int, w: int, gs
     return (cfg.weed_patch_density_m2 * patch + cfg.weed_sparse_density_m2 * sparse).astype(np.float32)
 
 
+def _weed_density_patchy(
+    rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, layout: _Layout, h: int, w: int, gsd: float
+) -> np.ndarray:
+    """Weeds per m^2 on a 0.25 m grid: aggregated weeds on a mostly weed-free field.
+
+    An infestation field (fractal noise of range ~weed_range_m) is zero on weed_free_fraction
+    of the area and grows above its threshold; sparse weeds follow it, and discrete patches
+    (log-uniform radius and peak density, elongated along the rows, ragged) sit where it is high.
+    Headlands carry their own weeds; plots scale the density by their weed control factor and
+    alleys are kept nearly bare.
+    """
+    cell = 0.25
+    gh, gw = max(4, int(math.ceil(h * gsd / cell))), max(4, int(math.ceil(w * gsd / cell)))
+    rc = cfg.weed_range_m / cell
+    z = _fbm(rng, (gh, gw), [rc, 0.4 * rc, 0.15 * rc], [1.0, 0.45, 0.25])
+    t = float(np.quantile(z, cfg.weed_free_fraction))  # this field's quantile: the share holds on every seed
+    inf = np.clip((z - t) / 0.8, 0.0, None)
+    dens = cfg.weed_background_m2 + cfg.weed_sparse_density_m2 * inf ** 1.5
+    # discrete patches, placed preferentially where the infestation is high
+    n = int(rng.poisson(cfg.weed_patches_ha * h * w * gsd * gsd / 1e4))
+    if n > 0:
+        prob = (0.05 + inf).reshape(-1)
+        cells = rng.choice(prob.size, size=n, p=prob / prob.sum())
+        py = (cells // gw + rng.random(n)).astype(float)
+        px = (cells % gw + rng.random(n)).astype(float)
+        r_lo, r_hi = cfg.weed_patch_radius_m
+        radius = np.exp(rng.uniform(math.log(r_lo), math.log(r_hi), n)) / cell
+        p_lo, p_hi = cfg.weed_patch_peak_m2
+        peak = np.exp(rng.uniform(math.log(p_lo), math.log(p_hi), n))
+        aspect = rng.uniform(1.0, 2.2, n)  # stretched along the rows by cultivation
+        ragged = _fbm(rng, (gh, gw), [6.0, 2.5], [1.0, 0.6])  # ragged patch edges (1.5 m, 0.6 m)
+        ct, st = math.cos(rows.theta), math.sin(rows.theta)
+        for i in range(n):
+            ra, rcross = radius[i] * math.sqrt(aspect[i]), radius[i] / math.sqrt(aspect[i])
+            ext = ra + 2
+            y0, y1 = max(0, int(py[i] - ext)), min(gh, int(py[i] + ext) + 1)
+            x0, x1 = max(0, int(px[i] - ext)), min(gw, int(px[i] + ext) + 1)
+            if y0 >= y1 or x0 >= x1:
+                continue
+            yy, xx = np.mgrid[y0:y1, x0:x1].astype(float)
+            dx, dy = xx + 0.5 - px[i], yy + 0.5 - py[i]
+            da, dc = dx * ct + dy * st, -dx * st + dy * ct
+            d2 = (da / ra) ** 2 + (dc / rcross) ** 2
+            d2 = d2 * np.exp(-0.7 * ragged[y0:y1, x0:x1])
+            dens[y0:y1, x0:x1] += peak[i] * np.clip(1.0 - d2, 0.0, 1.0) ** 1.5
+    if cfg.weed_clumping > 0:  # weeds aggregate at every scale: clumps of 0.4-1 m inside patches and sparse areas
+        clump = np.exp(cfg.weed_clumping * _fbm(rng, (gh, gw), [4.0, 1.6], [1.0, 0.7]))
+        dens *= clump / clump.mean()
+    gy, gx = np.mgrid[0:gh, 0:gw]
+    u = (gx + 0.5) * (cell / gsd)
+    v = (gy + 0.5) * (cell / gsd)
+    head = layout.headland(u)
+    if cfg.headland_weed_density_m2 > 0 and head.any():
+        zh = _fbm(rng, (gh, gw), [8.0 / cell, 3.0 / cell], [1.0, 0.6])
+        dens = np.where(head, dens + cfg.headland_weed_density_m2 * np.clip(0.55 + 0.45 * zh, 0.0, 2.0), dens)
+    if layout.has_plots:
+        a, c = rows.to_ac(u, v)
+        ia, ik = layout.plot_index(u, rows.nearest_row(a, c))
+        dens = np.where(head, dens, dens * layout.plot_weed[ia, ik])
+        dens = np.where(layout.alley(u), 0.2 * dens, dens)
+    if cfg.weed_mean_density_m2 > 0 and dens.mean() > 0:
+        dens *= float(np.clip(cfg.weed_mean_density_m2 / dens.mean(), 0.5, 2.0))
+    return dens.astype(np.float32)
+
+
 def _normal_quantile(p: float) -> float:
     """Inverse standard normal CDF (Acklam's rational approximation; |error| < 1.2e-9)."""
     p = min(max(p, 1e-9), 1 - 1e-9)
@@ -536,7 +850,8 @@ def _normal_quantile(p: float) -> float:
 def _weeds(rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, density: np.ndarray, h: int, w: int, gsd: float) -> dict[str, np.ndarray]:
     """Weed positions from a Thomas cluster process whose parent intensity follows `density`."""
     area = w * h * gsd * gsd
-    kinds_p = np.array([0.32, 0.22, 0.26, 0.20])
+    kinds_p = np.asarray(cfg.weed_kind_weights, float)
+    kinds_p = kinds_p / kinds_p.sum()
     mean_children = np.array([3.0, 3.0, 9.0, 2.5])
     sigma_m = np.array([0.12, 0.15, 0.06, 0.2])
     dmax = float(density.max())
@@ -649,24 +964,35 @@ def field_shape_px(width_m: float, height_m: float, gsd_m: float) -> tuple[int, 
 
 def generate_field(
     seed: int, width_m: float = DEFAULT_WIDTH_M, height_m: float = DEFAULT_HEIGHT_M,
-    gsd_m: float = DEFAULT_GSD_M, config: FieldConfig | None = None,
+    gsd_m: float = DEFAULT_GSD_M, config: FieldConfig | str | None = None,
 ) -> Field:
-    """Paint a sugar-beet field (pure: no cache, same arguments give the same pixels)."""
+    """Paint a sugar-beet field (pure: no cache, same arguments give the same pixels).
+
+    config: a FieldConfig, a preset name (PRESETS) or None for the default preset (DEFAULT_PRESET).
+    """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"procedural field: seed must be an integer >= 0, got {seed!r}")
-    cfg = config or FieldConfig()
+    cfg = _config(config)
     h, w = field_shape_px(width_m, height_m, gsd_m)
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence([int(seed), GENERATOR_VERSION]).spawn(6)]
-    r_rows, r_soil, r_stone, r_crop, r_weed, r_sun = streams
+    # streams 0-5 are generator v1's (the classic preset draws from nothing else); the
+    # field-scale features draw from streams of their own, so adding them leaves those intact
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence([int(seed), GENERATOR_VERSION]).spawn(8)]
+    r_rows, r_soil, r_stone, r_crop, r_weed, r_sun, r_layout, r_stand = streams
     sun = _sun(r_sun, cfg)
     rows = _make_rows(r_rows, cfg, w, h, gsd_m)
-    colour, soil_b, veg_b = _soil_and_light(r_soil, cfg, rows, h, w, gsd_m, sun)
+    structured = cfg.headland_m[1] > 0 or cfg.plot_length_m > 0 or cfg.weed_model != "classic"
+    layout = _make_layout(r_layout, cfg, rows, h, w, gsd_m) if structured else None
+    colour, soil_b, veg_b = _soil_and_light(r_soil, cfg, rows, h, w, gsd_m, sun, layout)
 
     rgb_lut, class_lut = _palette()
     paint = np.zeros((h, w), np.uint8)
     _draw_stones(r_stone, cfg, paint, gsd_m)
-    plants = _crop_plants(r_crop, cfg, rows, h, w, gsd_m)
-    density = _weed_density(r_weed, cfg, h, w, gsd_m)
+    stand = _stand_loss(r_stand, cfg, h, w, gsd_m) if cfg.stand_loss_max > 0 else None
+    plants = _crop_plants(r_crop, cfg, rows, h, w, gsd_m, layout, stand, r_stand)
+    if cfg.weed_model == "classic":
+        density = _weed_density(r_weed, cfg, h, w, gsd_m)
+    else:
+        density = _weed_density_patchy(r_weed, cfg, rows, layout, h, w, gsd_m)
     weeds = _weeds(r_weed, cfg, rows, density, h, w, gsd_m)
     late = weeds["late"].astype(bool)
     _draw_weeds(r_weed, weeds, ~late, paint, sun)
@@ -685,25 +1011,48 @@ def generate_field(
     colour.reshape(-1, 3)[idx] = rgb_lut[paint.reshape(-1)[idx]]
     rgb = cv2.multiply(colour, cv2.merge([bright, bright, bright]), scale=1.0 / 128.0)
     rgb = cv2.GaussianBlur(rgb, (3, 3), 0.55)
-    name = f"synthetic:{int(seed)}" if (width_m, height_m, gsd_m) == (DEFAULT_WIDTH_M, DEFAULT_HEIGHT_M, DEFAULT_GSD_M) else f"synthetic:{int(seed)}:{width_m:g}x{height_m:g}@{gsd_m:g}"
     return Field(
-        name=name, rgb=rgb, labels=labels, gsd_m=float(gsd_m), classes=dict(CLASS_NAMES),
-        source=f"procedural sugar-beet field, sim/world/procedural.py v{GENERATOR_VERSION}, seed {int(seed)}",
-        license="generated by the project (MIT)",
+        name=field_name(seed, width_m, height_m, gsd_m, cfg), rgb=rgb, labels=labels, gsd_m=float(gsd_m),
+        classes=dict(CLASS_NAMES), source=_source_text(seed, cfg), license="generated by the project (MIT)",
     )
 
 
-def cache_key(seed: int, width_m: float, height_m: float, gsd_m: float, config: FieldConfig | None = None) -> str:
-    """Stable key of a generated field: generator version + every parameter."""
-    payload = {"v": GENERATOR_VERSION, "seed": int(seed), "w": float(width_m), "h": float(height_m), "gsd": float(gsd_m), "cfg": asdict(config or FieldConfig())}
+def field_name(seed: int, width_m: float, height_m: float, gsd_m: float, config: FieldConfig | str | None = None) -> str:
+    """'synthetic:SEED[:WxH]:PRESET', the spec of the field; WxH when not 60x40 m, plus '@GSD' after it
+    when the GSD is not the default 5 mm/px (which a spec cannot ask for)."""
+    cfg = _config(config)
+    name = f"synthetic:{int(seed)}"
+    if (width_m, height_m, gsd_m) != (DEFAULT_WIDTH_M, DEFAULT_HEIGHT_M, DEFAULT_GSD_M):
+        name += f":{width_m:g}x{height_m:g}"
+        if gsd_m != DEFAULT_GSD_M:
+            name += f"@{gsd_m:g}"
+    return f"{name}:{cfg.preset}"
+
+
+def _source_text(seed: int, cfg: FieldConfig) -> str:
+    text = f"procedural sugar-beet field, sim/world/procedural.py v{GENERATOR_VERSION}, preset {cfg.preset}"
+    base = PRESETS.get(cfg.preset)
+    if base is None or base != cfg:
+        ref = base if base is not None else FieldConfig()
+        changed = [f"{k}={v!r}" for k, v in asdict(cfg).items() if getattr(ref, k) != v and k != "preset"]
+        text += f" (modified: {', '.join(changed)})" if changed else " (modified)"
+    return f"{text}, seed {int(seed)}"
+
+
+def cache_key(seed: int, width_m: float, height_m: float, gsd_m: float, config: FieldConfig | str | None = None) -> str:
+    """Stable key of a generated field: generator version + every parameter (the preset's knobs included)."""
+    payload = {"v": GENERATOR_VERSION, "seed": int(seed), "w": float(width_m), "h": float(height_m), "gsd": float(gsd_m),
+               "cfg": asdict(_config(config))}
     return f"procedural-v{GENERATOR_VERSION}-s{int(seed)}-{content_key(payload, 16)}"
 
 
 def load_or_generate(
     seed: int, width_m: float = DEFAULT_WIDTH_M, height_m: float = DEFAULT_HEIGHT_M,
-    gsd_m: float = DEFAULT_GSD_M, cache_dir: str | Path | None = None, config: FieldConfig | None = None,
+    gsd_m: float = DEFAULT_GSD_M, cache_dir: str | Path | None = None, config: FieldConfig | str | None = None,
 ) -> Field:
-    """The generated field from the disk cache (uncompressed .npy), generating it on a miss."""
+    """The generated field from the disk cache (uncompressed .npy), generating it on a miss.
+
+    config: a FieldConfig, a preset name or None (the default preset)."""
     folder = core_cache_dir(cache_dir) / "fields" / cache_key(seed, width_m, height_m, gsd_m, config)
     meta_path = folder / "meta.json"
     if meta_path.is_file():
