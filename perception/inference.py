@@ -86,7 +86,7 @@ def normalise_batch(images: np.ndarray, mean: Sequence[float], std: Sequence[flo
 
 
 class _Core(nn.Module):
-    """Encoder + decoder on an input already padded to a multiple of 8 (what gets traced)."""
+    """Encoder + decoder on an input already padded to a multiple of 8."""
 
     def __init__(self, net: ERFNet) -> None:
         super().__init__()
@@ -95,6 +95,34 @@ class _Core(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.decoder(self.encoder(x))
+
+
+class _Labeller(nn.Module):
+    """uint8 images in, uint8 labels out, in one graph (what gets traced): the normalisation,
+    padding, precision cast and argmax run inside it instead of as separate eager calls.
+
+    The same operations in the same precisions as logits() + argmax, so the labels are the same.
+    """
+
+    def __init__(self, core: _Core, mean: Sequence[float], std: Sequence[float], dtype: torch.dtype,
+                 pad_h: int, pad_w: int) -> None:
+        super().__init__()
+        self.core = core
+        self.register_buffer("mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1))
+        self.dtype = dtype
+        self.pad = (pad_h, pad_w)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:  # N x H x W x 3 uint8
+        h, w = images.shape[1], images.shape[2]
+        x = images.permute(0, 3, 1, 2).float().div(255.0)
+        x = ((x - self.mean) / self.std).contiguous(memory_format=torch.channels_last)
+        pad_h, pad_w = self.pad
+        if pad_h or pad_w:
+            mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
+            x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
+        out = self.core(x.to(self.dtype))
+        return out[:, :, :h, :w].argmax(dim=1).to(torch.uint8)
 
 
 def _check_image(img: Any, index: int) -> np.ndarray:
@@ -152,37 +180,39 @@ class Segmenter:
         core = core.to(memory_format=torch.channels_last)
         self._dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         self._core = core.to(self._dtype)
-        self._traced: dict[tuple[int, int, int], torch.jit.ScriptModule] = {}
+        self._labellers: dict[tuple[int, int, int], nn.Module] = {}
 
-    def _module_for(self, x: torch.Tensor):
-        if not self.jit:
-            return self._core
-        key = tuple(int(v) for v in x.shape[:1]) + tuple(int(v) for v in x.shape[2:])
-        mod = self._traced.get(key)
+    def _labeller_for(self, x: torch.Tensor) -> nn.Module:
+        """The image-to-labels graph for this input shape: traced and frozen on first use (jit)."""
+        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]))
+        mod = self._labellers.get(key)
         if mod is None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                mod = torch.jit.freeze(torch.jit.trace(self._core, x))
-            self._traced[key] = mod
+            pad_h, pad_w = pad_amounts(key[1], key[2])
+            mod = _Labeller(self._core, self.normalisation["mean"], self.normalisation["std"], self._dtype, pad_h, pad_w)
+            if self.jit:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    mod = torch.jit.freeze(torch.jit.trace(mod.eval(), x))
+            self._labellers[key] = mod
         return mod
 
     def logits(self, images: np.ndarray) -> torch.Tensor:
-        """N x H x W x 3 uint8 (one size) -> N x C x H x W float32 logits."""
+        """N x H x W x 3 uint8 (one size) -> N x C x H x W float32 logits (eager, for calibration)."""
         n, h, w = images.shape[:3]
         x = normalise_batch(images, self.normalisation["mean"], self.normalisation["std"])
         pad_h, pad_w = pad_amounts(h, w)
         if pad_h or pad_w:
             mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
-        x = x.to(self._dtype)
-        with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
-            out = self._module_for(x)(x)
+        with torch.inference_mode():
+            out = self._core(x.to(self._dtype))
         return out[:, :, :h, :w].float()
 
     def segment_array(self, images: np.ndarray) -> np.ndarray:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
-        with torch.inference_mode():
-            return self.logits(images).argmax(dim=1).to(torch.uint8).numpy()
+        x = torch.from_numpy(np.ascontiguousarray(images))
+        with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
+            return self._labeller_for(x)(x).numpy()
 
     def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
         """Segment a batch.

@@ -63,6 +63,19 @@ def observe_region(
     return RegionObservation(sigma=float(sigma), pixels=total, confusion=conf)
 
 
+def region_sigma(capture: Capture, prediction: np.ndarray, field: Field, rect: Rect,
+                 classes: Sequence[int] = CLASSES_OF_INTEREST) -> float:
+    """sigma of one image over `rect`: what observe_region gives, without the confusion matrix."""
+    clipped = rect.intersection(field.rect)
+    if clipped is None:
+        raise ValueError(f"region {rect} lies outside the field {field.name!r}")
+    sel = prediction[pixels_inside(capture, field, clipped)]
+    if not sel.size:
+        return 0.0
+    counts = np.bincount(sel, minlength=256)
+    return float(counts[list(classes)].sum() / sel.size)
+
+
 def map_scores_in(field_map: FieldMap, field: Field, rect: Rect) -> SegmentationScores:
     """Scores of the fused map over the cells whose centres lie inside `rect` (world metres).
 

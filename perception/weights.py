@@ -14,8 +14,8 @@ from typing import Any
 import torch
 
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
-from sim.core.io import atomic_path, read_json_object, to_json
 from sim.core.field import CIR_BANDS, RGB_BANDS
+from sim.core.io import atomic_path, read_json_object, to_json
 from sim.core.resources import assets_dir
 
 DEFAULT_WEIGHTS = assets_dir() / "erfnet_weights.pt"

@@ -1,1 +1,4 @@
-"""Simulation side of the mission: field, PyBullet world, camera, vehicle, flight, conductor."""
+"""Physics-based simulator of adaptive multi-resolution UAV mapping missions."""
+from sim.core.threads import prefer_passive_openmp
+
+prefer_passive_openmp()

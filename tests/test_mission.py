@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from perception.regions import observe_region
+from perception.regions import observe_region, region_sigma
 from perception.weights import DEFAULT_WEIGHTS, weights_for_bands
 from sim.core.camera import CameraModel
 from sim.core.capture import Capture, pixels_inside
@@ -15,6 +15,7 @@ from sim.core.field import Field
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
 from sim.mission.config import MissionConfig
+from sim.mission.records import Compute
 from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
 from sim.world.render import image_to_field_matrix
 
@@ -55,6 +56,30 @@ def test_observe_region_pools_only_pixels_in_the_region_and_field():
     assert obs.confusion[1, 1] == 36 * 24  # truth 255 (ignore) on the other two columns
     pred0 = np.zeros((36, 48), np.uint8)
     assert observe_region([cap], [pred0], field, Rect(0.0, 0.0, 10.0, 3.0)).sigma == 0.0
+
+
+def test_region_sigma_equals_the_pooled_observation():
+    field = _flat_field()
+    camera = CameraModel(image_width_px=48, image_height_px=36)
+    cap = _capture(field, camera, Pose(3.0, 1.5, camera.altitude_for_gsd(0.05), yaw=0.4))
+    pred = np.random.default_rng(0).integers(0, 3, (36, 48)).astype(np.uint8)
+    for rect in (Rect(0.0, 0.0, 10.0, 3.0), Rect(2.5, 1.0, 3.5, 2.0)):
+        assert region_sigma(cap, pred, field, rect) == pytest.approx(observe_region([cap], [pred], field, rect).sigma)
+    with pytest.raises(ValueError, match="outside the field"):
+        region_sigma(cap, pred, field, Rect(20.0, 20.0, 21.0, 21.0))
+
+
+def test_compute_charges_cpu_time_per_thread_not_waiting():
+    import time
+
+    with Compute(threads=2) as idle:
+        time.sleep(0.05)  # waiting: wall time passes, no CPU time
+    assert idle.wall_s >= 0.05 and idle.network_s < 0.01
+    with Compute(threads=1) as busy:
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.03:
+            pass
+    assert busy.network_s == pytest.approx(busy.wall_s, rel=0.3) and busy.network_s <= busy.wall_s
 
 
 def test_compute_time_parsing():

@@ -21,7 +21,7 @@ import numpy as np
 from perception.field_map import FieldMap
 from perception.inference import Segmenter
 from perception.metrics import evaluate
-from perception.regions import observe_region
+from perception.regions import observe_region, region_sigma
 from perception.weights import load_metadata, weights_bands, weights_for_bands
 from planner.altitudes import AltitudeLevels, altitude_levels
 from planner.coverage import coverage_plan
@@ -32,7 +32,7 @@ from sim.core.field import Field
 from sim.flight.simulator import CAPTURE_TOLERANCE_M, FlightDiverged, FlightSim, LegResult
 from sim.mission.config import MissionConfig
 from sim.mission.offline_init import build_strategy, check_has_ground_truth
-from sim.mission.records import DescentRecord, ImageRecord, MissionResult
+from sim.mission.records import Compute, DescentRecord, ImageRecord, MissionResult, StageClock
 from sim.mission.results import score_map
 from sim.world.field_io import resolve_field
 from sim.world.world import World
@@ -63,6 +63,7 @@ class _Rig:
     h_max: float
     images: list[ImageRecord] = dataclass_field(default_factory=list)
     descents: list[DescentRecord] = dataclass_field(default_factory=list)
+    clock: StageClock = dataclass_field(default_factory=StageClock)
 
 
 class Mission:
@@ -91,13 +92,12 @@ class Mission:
         status = "completed"
         try:
             for stop in rig.route:
-                leg = rig.flight.fly_to(stop.pose)
-                capture = rig.world.capture(self.config.camera, rig.flight.pose(), time_s=rig.flight.time_s)
-                prediction, segment_s = self._segment(rig, capture)
-                rig.field_map.add_capture(capture, prediction)
-                record = self._record(rig, stop, capture, prediction, leg, segment_s)
-                if observer is not None:
-                    observer.on_capture(capture, prediction, rig.field_map, record)
+                leg = self._fly(rig, stop)
+                capture = self._capture(rig)
+                prediction, compute = self._segment(rig, capture)
+                self._fuse(rig, capture, prediction)
+                record = self._record(rig, stop, capture, prediction, leg, compute)
+                self._show(rig, observer, capture, prediction, record)
                 self._decide(rig, stop, record, capture, prediction)
                 if self.progress is not None:
                     self.progress(rig.route.done, len(rig.route))
@@ -111,7 +111,7 @@ class Mission:
             config=self.config, field=rig.field, status=status, images=rig.images, descents=rig.descents,
             legs=list(rig.flight.legs), field_map=rig.field_map, flight=rig.flight, renderer=renderer,
             init=rig.init_info, wall_s=time.perf_counter() - wall0,
-            scores=score_map(rig.field_map, rig.field, self.config.eval_region_m),
+            scores=score_map(rig.field_map, rig.field, self.config.eval_region_m), stage_wall_s=rig.clock.totals(),
         )
 
     # ------------------------------------------------------------------ the stages
@@ -166,45 +166,74 @@ class Mission:
                                  f"{'/'.join(bands)}; choose fields and weights of the same bands")
         return path
 
-    def _segment(self, rig: _Rig, capture: Capture) -> tuple[np.ndarray, float]:
+    def _fly(self, rig: _Rig, stop: Stop) -> LegResult:
+        with rig.clock("flight"):
+            return rig.flight.fly_to(stop.pose)
+
+    def _capture(self, rig: _Rig) -> Capture:
+        """The image at the pose the vehicle actually holds, with its ground truth."""
+        with rig.clock("capture"):
+            return rig.world.capture(self.config.camera, rig.flight.pose(), time_s=rig.flight.time_s)
+
+    def _segment(self, rig: _Rig, capture: Capture) -> tuple[np.ndarray, Compute]:
         """The network's labels for the image; the vehicle hovers while it runs."""
         if capture.bands != rig.segmenter.bands:
             raise ValueError(f"capture bands {capture.bands} differ from the network's {rig.segmenter.bands}")
-        t0 = time.perf_counter()
-        prediction = rig.segmenter.segment(capture.rgb)
-        segment_s = time.perf_counter() - t0
-        rig.flight.hover(self._latency(segment_s), "segmentation")
-        return prediction, segment_s
+        with rig.clock("segmentation"), Compute(rig.segmenter.threads) as compute:
+            prediction = rig.segmenter.segment(capture.rgb)
+        with rig.clock("flight"):
+            rig.flight.hover(self._latency(compute.network_s), "segmentation")
+        return prediction, compute
+
+    def _fuse(self, rig: _Rig, capture: Capture, prediction: np.ndarray) -> None:
+        with rig.clock("map fusion"):
+            rig.field_map.add_capture(capture, prediction)
 
     def _record(self, rig: _Rig, stop: Stop, capture: Capture, prediction: np.ndarray, leg: LegResult,
-                segment_s: float) -> ImageRecord:
+                compute: Compute) -> ImageRecord:
         """The image's row: where and when, its sigma over the stop's footprint, its image mIoU."""
-        sigma = observe_region([capture], [prediction], rig.field, rig.route.region(stop)).sigma
+        with rig.clock("region statistics"):
+            sigma = region_sigma(capture, prediction, rig.field, rig.route.region(stop))
+        with rig.clock("evaluation"):
+            miou = evaluate(capture.labels, prediction).miou
         record = ImageRecord(
             index=len(rig.images), kind=stop.kind, time_s=capture.time_s, pose=capture.pose,
-            gsd_cm=100.0 * capture.gsd_m, sigma=sigma, miou=evaluate(capture.labels, prediction).miou,
-            segment_s=segment_s, leg_flown_s=leg.flown_s, leg_ruckig_s=leg.ruckig_duration_s,
+            gsd_cm=100.0 * capture.gsd_m, sigma=sigma, miou=miou, segment_s=compute.wall_s,
+            compute_s=self._latency(compute.network_s), leg_flown_s=leg.flown_s, leg_ruckig_s=leg.ruckig_duration_s,
             capture_speed_mps=leg.capture_speed_mps,
         )
         rig.images.append(record)
         return record
+
+    def _show(self, rig: _Rig, observer: MissionObserver | None, capture: Capture, prediction: np.ndarray,
+              record: ImageRecord) -> None:
+        if observer is not None:
+            with rig.clock("video"):
+                observer.on_capture(capture, prediction, rig.field_map, record)
 
     def _decide(self, rig: _Rig, stop: Stop, record: ImageRecord, capture: Capture, prediction: np.ndarray) -> None:
         """At a coverage stop: descend or continue. At a descent's last stop: learn from it.
         The vehicle hovers for the time the decision takes."""
         if not self.config.adaptive:
             return
-        t0 = time.perf_counter()
+        with rig.clock("decision"), Compute(threads=1) as compute:
+            decided = self._plan(rig, stop, record, capture, prediction)
+        if decided:
+            with rig.clock("flight"):
+                rig.flight.hover(self._latency(compute.network_s), "planning")
+
+    def _plan(self, rig: _Rig, stop: Stop, record: ImageRecord, capture: Capture, prediction: np.ndarray) -> bool:
+        """Descend or continue at a coverage stop; learn at a descent's last stop. False: nothing to decide."""
         if stop.kind == COVERAGE:
             decision = rig.strategy.decide(record.sigma, rig.h_max)
             if decision.descend:
                 rig.route.descend(stop, decision.altitude_m, record.index, record.sigma)
-        else:
-            finished = rig.route.observe(stop, (capture, prediction))
-            if finished is None:
-                return
-            self._learn(rig, finished)
-        rig.flight.hover(self._latency(time.perf_counter() - t0), "planning")
+            return True
+        finished = rig.route.observe(stop, (capture, prediction))
+        if finished is None:
+            return False
+        self._learn(rig, finished)
+        return True
 
     def _learn(self, rig: _Rig, descent: Descent) -> None:
         """What the descent revealed (sigma over the parent region at h') goes to the strategy."""

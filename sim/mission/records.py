@@ -1,9 +1,12 @@
 """What a mission records as it flies: one row per image, one per descent, and the whole result."""
 from __future__ import annotations
 
+import time
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
+from typing import Iterator
 
 from perception.field_map import FieldMap
 from sim.core.field import Field
@@ -23,7 +26,8 @@ class ImageRecord:
     gsd_cm: float
     sigma: float
     miou: float
-    segment_s: float
+    segment_s: float  # wall time of the network call
+    compute_s: float  # what the mission charged for it (see Compute), or the fixed --compute-time
     leg_flown_s: float
     leg_ruckig_s: float
     capture_speed_mps: float
@@ -56,6 +60,47 @@ class MissionResult:
     init: dict
     wall_s: float
     scores: dict = dataclass_field(default_factory=dict)
+    stage_wall_s: dict = dataclass_field(default_factory=dict)
+
+
+class StageClock:
+    """Wall seconds spent in each stage of the mission loop (a speed report, not mission time)."""
+
+    def __init__(self) -> None:
+        self._s: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self._s[stage] = self._s.get(stage, 0.0) + time.perf_counter() - t0
+
+    def totals(self) -> dict[str, float]:
+        return dict(self._s)
+
+
+class Compute:
+    """Times one compute step (the network, a decision) two ways.
+
+    wall_s is the wall time; network_s, which `--compute-time measured` charges to the mission, is
+    the process CPU time over the step divided by the threads doing it: the time that work takes on
+    the cores it was given, whatever else the machine runs (OpenMP threads wait passively, so
+    waiting costs no CPU time; see sim.core.threads).
+    """
+
+    def __init__(self, threads: int) -> None:
+        self.threads = max(1, int(threads))
+        self.wall_s = self.network_s = 0.0
+
+    def __enter__(self) -> "Compute":
+        self._wall0, self._cpu0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall_s = time.perf_counter() - self._wall0
+        self.network_s = min(self.wall_s, (time.process_time() - self._cpu0) / self.threads)
 
 
 def images_per_gsd(images: list[ImageRecord]) -> dict[str, int]:
