@@ -53,6 +53,8 @@ VAL_SEEDS = (201,)
 # Calibration (perception.training.calibrate) needs a field that is neither trained on nor evaluated on.
 CALIB_SEEDS = (301,)
 PROCEDURAL_SIZE_M = (30.0, 20.0)
+TRAINING_PRESET = "classic"
+"""The preset the shipped RGB weights were trained on (the generator before presets)."""
 GSD_RANGE_M = (0.008, 0.035)
 # Validation renders are taken exactly at these GSDs (m/px); bins are reported by their centre.
 VAL_GSDS_M = (0.010, 0.015, 0.020, 0.025, 0.030, 0.035)
@@ -120,16 +122,18 @@ def max_gsd_for_region(camera: CameraModel, region: Rect, overhang: float = 1.25
 
 
 
-def procedural_source(seed: int, size_m: tuple[float, float] = PROCEDURAL_SIZE_M, gsd_m: float = 0.005) -> Source:
+def procedural_source(seed: int, size_m: tuple[float, float] = PROCEDURAL_SIZE_M, gsd_m: float = 0.005,
+                      preset: str = TRAINING_PRESET) -> Source:
+    """A procedural field of one preset (sim.world.procedural.PRESETS)."""
     def load() -> Field:
         from sim.world.procedural import load_or_generate
 
-        return load_or_generate(seed, size_m[0], size_m[1], gsd_m=gsd_m)
+        return load_or_generate(seed, size_m[0], size_m[1], gsd_m=gsd_m, config=preset)
 
-    return Source(f"synthetic:{seed}:{size_m[0]:g}x{size_m[1]:g}", load)
+    return Source(f"synthetic:{seed}:{size_m[0]:g}x{size_m[1]:g}:{preset}", load)
 
 
-def folder_source(path: Path, part: str) -> Source:
+def folder_source(path: Path, part: str, min_labelled: float = 0.0) -> Source:
     """A real field folder, its western part ('train') or eastern held-out part ('holdout')."""
     if part not in ("train", "holdout", "whole"):
         raise ValueError(f"part must be 'train', 'holdout' or 'whole', got {part!r}")
@@ -148,7 +152,7 @@ def folder_source(path: Path, part: str) -> Source:
         return field.rect
 
     suffix = {"train": "-west75", "holdout": "-east25", "whole": ""}[part]
-    return Source(f"{Path(path).name}{suffix}", load, region)
+    return Source(f"{Path(path).name}{suffix}", load, region, min_labelled=min_labelled)
 
 
 
@@ -209,16 +213,17 @@ def labelled_fraction(field: Field, camera: CameraModel, pose: Pose, grid: tuple
     return float(labelled.mean())
 
 
-def default_sources(split: str, real_fields: Sequence[Path] | None = None) -> list[Source]:
+def default_sources(split: str, real_fields: Sequence[Path] | None = None,
+                    presets: Sequence[str] = (TRAINING_PRESET,)) -> list[Source]:
     """Training ('train'), validation ('val') or calibration ('calib') sources.
 
-    Real fields default to potato-north when present; 'calib' is procedural only, since the real
-    field's only held-out part is its validation region.
+    Procedural fields of each preset; real fields default to potato-north when present; 'calib'
+    is procedural only, since the real field's only held-out part is its validation region.
     """
     if split not in ("train", "val", "calib"):
         raise ValueError(f"split must be 'train', 'val' or 'calib', got {split!r}")
     seeds = {"train": TRAIN_SEEDS, "val": VAL_SEEDS, "calib": CALIB_SEEDS}[split]
-    sources = [procedural_source(s) for s in seeds]
+    sources = [procedural_source(s, preset=p) for p in presets for s in seeds]
     if split == "calib":
         return sources
     reals = list(real_fields) if real_fields is not None else ([POTATO_NORTH] if POTATO_NORTH.is_dir() else [])

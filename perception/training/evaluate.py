@@ -73,21 +73,30 @@ def score_samples(
     return out
 
 
-def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto"):
-    """Yield (field name, gsd, rgb, labels) renders of the held-out sources at the validation GSDs."""
-    from perception.training.dataset import VAL_GSDS_M, default_sources, render_samples
+def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto",
+                   presets: tuple[str, ...] = ("classic", "patchy"), fields: list[Path] | None = None):
+    """Yield (field name, gsd, rgb, labels) renders of held-out sources at the validation GSDs.
+
+    Default sources: procedural seed 201 of each preset and potato-north's eastern quarter; with
+    `fields`, these whole field folders instead (renders at least half on labelled ground).
+    """
+    from perception.training.dataset import VAL_GSDS_M, default_sources, folder_source, render_samples
     from sim.core.camera import CameraModel
     from sim.world.world import World
 
     rng = np.random.default_rng(seed)
     camera = CameraModel()
-    sources = default_sources("val", None if include_real else [])
+    if fields:
+        sources = [folder_source(Path(f), "whole", min_labelled=0.5) for f in fields]
+    else:
+        sources = default_sources("val", None if include_real else [], presets)
     for source in sources:
         field = source.load()
         region = source.region(field) if source.region else field.rect
         gsds = [g for g in VAL_GSDS_M for _ in range(per_bin)]
         with World(field, renderer=renderer) as world:
-            for _pose, gsd, rgb, labels in render_samples(world, field, region, camera, gsds, rng):
+            for _pose, gsd, rgb, labels in render_samples(world, field, region, camera, gsds, rng,
+                                                          min_labelled=source.min_labelled):
                 yield source.name, gsd, rgb, labels
         del field
 
@@ -126,12 +135,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--presets", default="classic,patchy", help="procedural presets of the held-out seed 201")
+    p.add_argument("--fields", default=None,
+                   help="comma-separated field folders to evaluate instead (e.g. the WeedMap test fields)")
     args = p.parse_args(argv)
     if args.per_bin < 1:
         p.error("--per-bin must be >= 1")
     t0 = time.perf_counter()
     seg = Segmenter(args.weights, precision=args.precision)
-    scores = score_samples(seg.segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer))
+    fields = [Path(f) for f in args.fields.split(",")] if args.fields else None
+    presets = tuple(s.strip() for s in args.presets.split(",") if s.strip())
+    scores = score_samples(seg.segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
+                                                       presets, fields))
     print(format_table(scores), file=sys.stderr)
     result = {"weights": str(args.weights), "precision": seg.precision, "per_bin": args.per_bin,
               "scores": scores, "eval_s": round(time.perf_counter() - t0, 1)}
