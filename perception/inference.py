@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import os
 import time
 import warnings
 from pathlib import Path
@@ -30,6 +29,7 @@ from torch import nn
 from perception.erfnet import ERFNet, pad_amounts
 from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation, weights_bands
 from sim.core.field import RGB_BANDS
+from sim.core.threads import ThreadBudget
 
 PRECISIONS = ("auto", "bf16", "fp32")
 
@@ -168,9 +168,12 @@ class Segmenter:
             norm = normalisation if normalisation is not None else DEFAULT_NORMALISATION
             self.bands = tuple(bands)
         self.normalisation = validate_normalisation(norm, "Segmenter normalisation")
-        self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)
-        if self.threads < 1:
+        if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
+        # fixed threads, or (None) as many as there are free cores at each call (sim.core.threads)
+        self._budget = None if threads is not None else ThreadBudget()
+        self.max_threads = int(threads) if threads is not None else self._budget.max_threads
+        self.threads = self.max_threads
         torch.set_num_threads(self.threads)
         self.precision = resolve_precision(precision)
         self.jit = bool(jit)
@@ -192,7 +195,7 @@ class Segmenter:
             if self.jit:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    mod = torch.jit.freeze(torch.jit.trace(mod.eval(), x))
+                    mod = torch.jit.freeze(torch.jit.trace(mod.eval(), x, check_trace=False))
             self._labellers[key] = mod
         return mod
 
@@ -208,8 +211,17 @@ class Segmenter:
             out = self._core(x.to(self._dtype))
         return out[:, :, :h, :w].float()
 
+    def _set_threads(self) -> None:
+        if self._budget is None:
+            return
+        n = self._budget.threads()
+        if n != self.threads:
+            torch.set_num_threads(n)
+            self.threads = n
+
     def segment_array(self, images: np.ndarray) -> np.ndarray:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
+        self._set_threads()
         x = torch.from_numpy(np.ascontiguousarray(images))
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
             return self._labeller_for(x)(x).numpy()

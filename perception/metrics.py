@@ -43,6 +43,8 @@ def confusion_matrix(
         raise ValueError(f"confusion_matrix: gt shape {gt.shape} != pred shape {pred.shape}")
     if num_classes < 1:
         raise ValueError(f"num_classes must be >= 1, got {num_classes}")
+    if gt.dtype == np.uint8 and pred.dtype == np.uint8 and num_classes <= 14 and num_classes <= ignore_label <= 255:
+        return _confusion_uint8(gt.ravel(), pred.ravel(), num_classes, ignore_label)
     g = gt.ravel().astype(np.int64)
     p = pred.ravel().astype(np.int64)
     keep = g != ignore_label
@@ -53,6 +55,23 @@ def confusion_matrix(
     p = np.where((p >= 0) & (p < num_classes), p, num_classes)
     counts = np.bincount(g * (num_classes + 1) + p, minlength=num_classes * (num_classes + 1))
     return counts.reshape(num_classes, num_classes + 1)
+
+
+def _confusion_uint8(g: np.ndarray, p: np.ndarray, c: int, ignore_label: int) -> np.ndarray:
+    """confusion_matrix for uint8 rasters in one uint8 pass (a whole field map is tens of millions
+    of cells: widening to int64 first made scoring one 60 m x 40 m map take 2 s instead of 0.15 s).
+
+    Row code: a class 0..c-1 keeps its id, ignore_label becomes c (dropped), anything else c + 1
+    (an error); column code: min(prediction, c); one bincount of row * (c + 1) + column.
+    """
+    row = np.minimum(g, np.uint8(c + 1))
+    row[g == ignore_label] = c
+    code = row * np.uint8(c + 1) + np.minimum(p, np.uint8(c))
+    counts = np.bincount(code, minlength=(c + 2) * (c + 1)).reshape(c + 2, c + 1)
+    if counts[c + 1].any():
+        bad = np.unique(g[(g >= c) & (g != ignore_label)])[:5]
+        raise ValueError(f"confusion_matrix: ground truth has labels {bad.tolist()} outside 0..{c - 1} and {ignore_label}")
+    return counts[:c].astype(np.int64)
 
 
 def iou_per_class(conf: np.ndarray) -> np.ndarray:

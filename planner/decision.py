@@ -64,14 +64,15 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
-import scipy.optimize
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
-from threadpoolctl import threadpool_limits
+
+# scikit-learn, scipy and threadpoolctl load on first use, inside the functions below: importing
+# them costs about 0.9 s of start-up, which a lawnmower mission never needs.
+if TYPE_CHECKING:
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import Kernel
 
 DEFAULT_MAX_POINTS = 400
 DEFAULT_HYPER_POINTS = 64
@@ -107,6 +108,8 @@ def subsample_indices(n: int, max_points: int) -> np.ndarray:
 
 def make_kernel(x: np.ndarray) -> Kernel:
     """ConstantKernel * RBF + WhiteKernel with the length scale started at the input spread."""
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
     spread = float(np.ptp(x)) if x.size else 1.0
     ls0 = max(0.5 * spread, 1e-3)
     return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(ls0, (ls0 * 1e-2, ls0 * 1e2)) + WhiteKernel(0.1, (1e-6, 1e1))
@@ -118,6 +121,8 @@ def _lbfgs(obj_func, initial_theta, bounds):
     scikit-learn's default runs to ~1e-9; the looser stop halves the evaluations with no
     visible change of the hyperparameters at the precision the rule needs.
     """
+    import scipy.optimize
+
     res = scipy.optimize.minimize(
         obj_func, initial_theta, method="L-BFGS-B", jac=True, bounds=bounds,
         options={"ftol": 1e-6, "gtol": 1e-4, "maxiter": 200},
@@ -149,12 +154,17 @@ def fit_gp(
         raise ValueError("fit_gp: need at least one observation, got none")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         raise ValueError("fit_gp: observations must be finite")
+    from threadpoolctl import threadpool_limits
+
     # small matrices: one BLAS thread is faster, and immune to spinning threads on a busy machine
     with threadpool_limits(limits=1, user_api="blas"):
         return _fit_gp_1d(x, y, max_points, hyper_points, n_restarts_optimizer, random_state, kernel)
 
 
 def _fit_gp_1d(x, y, max_points, hyper_points, n_restarts_optimizer, random_state, kernel) -> GaussianProcessRegressor:
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
     hyper = subsample_indices(x.size, hyper_points)
     learner = GaussianProcessRegressor(
         kernel=kernel if kernel is not None else make_kernel(x[hyper]),
@@ -270,6 +280,8 @@ class GPDecisionRule:
         self._tabulate()
 
     def _tabulate(self) -> None:
+        from threadpoolctl import threadpool_limits
+
         with threadpool_limits(limits=1, user_api="blas"):
             self._tabulate_unlimited()
 

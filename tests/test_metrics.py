@@ -62,3 +62,18 @@ def test_confusion_errors():
         confusion_matrix(np.zeros(3, np.uint8), np.zeros(4, np.uint8))
     with pytest.raises(ValueError, match="outside"):
         confusion_matrix(np.array([7], np.uint8), np.array([0], np.uint8))
+
+
+@pytest.mark.parametrize("num_classes", [1, 2, 3, 5])
+def test_uint8_fast_path_equals_the_general_path(num_classes):
+    rng = np.random.default_rng(num_classes)
+    gt = rng.integers(0, num_classes, (40, 60)).astype(np.uint8)
+    gt[rng.random(gt.shape) < 0.2] = 255
+    pred = rng.integers(0, 256, (40, 60)).astype(np.uint8)
+    fast = confusion_matrix(gt, pred, num_classes)
+    general = confusion_matrix(gt.astype(np.int32), pred.astype(np.int32), num_classes)
+    np.testing.assert_array_equal(fast, general)
+    bad = gt.copy()
+    bad[0, 0] = num_classes + 3
+    with pytest.raises(ValueError, match=f"labels \\[{num_classes + 3}\\]"):
+        confusion_matrix(bad, pred, num_classes)

@@ -1,27 +1,61 @@
-"""OpenMP threads that wait without spinning, set before torch is imported.
+"""How many threads the network may use now: the cores nobody else is running on.
 
-PyTorch's default lets a thread that finished its share of a layer spin while it waits for its
-partner. When another process holds one of the cores, the partner is descheduled and the
-spinner burns the other core meanwhile: on 2 cores with one busy sibling process, segmenting one
-480 x 360 image took 1.26 s instead of 80 ms (measured here). OMP_WAIT_POLICY=PASSIVE makes
-waiting threads sleep. libgomp reads the policy once, when torch loads it, so the project's
-packages set it on import (sim/__init__.py, perception/__init__.py), unless the user chose one.
+PyTorch's OpenMP threads spin while they wait for each other at the end of every layer. That is
+the fastest on a quiet machine (19 ms per 480 x 360 image with 2 threads here, against 35 ms with
+one), but when another process holds one of the two cores the partner thread is descheduled and
+the spinner burns the other core meanwhile: with one busy sibling process the median image took
+383 ms, up to 0.8 s (all measured here). Making the threads wait passively (OMP_WAIT_POLICY)
+removes the spinning but costs every call on a quiet machine (35-47 ms with 2 threads).
+
+The root cause is oversubscription, so the fix is not to oversubscribe: before each call the
+network uses as many threads as there are cores free of other runnable threads (/proc/stat
+"procs_running", the smallest of the last few samples so that a passing blip does not count).
+With one busy sibling it runs on one thread (about 38 ms), without spinning.
 """
 from __future__ import annotations
 
 import os
-import sys
-import warnings
+from collections import deque
 
-POLICY = "PASSIVE"
+PROC_STAT = "/proc/stat"
 
 
-def prefer_passive_openmp() -> None:
-    """Set OMP_WAIT_POLICY=PASSIVE unless set; warn if torch is already loaded without it."""
-    if "OMP_WAIT_POLICY" in os.environ:
-        return
-    if "torch" in sys.modules:
-        warnings.warn("torch was imported before the simulator: OpenMP threads keep spinning while they wait, which is "
-                      "slow on a loaded machine (set OMP_WAIT_POLICY=PASSIVE before importing torch)",
-                      RuntimeWarning, stacklevel=3)
-    os.environ["OMP_WAIT_POLICY"] = POLICY
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def runnable_threads(path: str = PROC_STAT) -> int | None:
+    """Threads in the running state system-wide right now, this one included (None where unknown)."""
+    try:
+        with open(path) as fh:
+            for line in fh:
+                if line.startswith("procs_running"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+class ThreadBudget:
+    """Threads for the next compute call: free cores, between 1 and `max_threads`.
+
+    sample() reads the runnable-thread count; the budget is max_threads minus the other runnable
+    threads, taking the smallest count of the last `history` samples.
+    """
+
+    def __init__(self, max_threads: int | None = None, history: int = 3, read=runnable_threads) -> None:
+        self.max_threads = max(1, int(max_threads if max_threads is not None else available_cpus()))
+        self._read = read
+        self._recent: deque[int] = deque(maxlen=max(1, int(history)))
+
+    def threads(self) -> int:
+        running = self._read()
+        if running is None:
+            return self.max_threads
+        self._recent.append(max(0, running - 1))  # the others: not this thread
+        busy = min(self._recent)
+        return max(1, min(self.max_threads, available_cpus() - busy))

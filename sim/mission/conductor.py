@@ -37,6 +37,8 @@ from sim.mission.results import score_map
 from sim.world.field_io import resolve_field
 from sim.world.world import World
 
+FLIGHT_STAGE = "during the flight"
+
 
 class MissionObserver(Protocol):
     """Receives the mission as it happens (the video recorder is one)."""
@@ -74,6 +76,7 @@ class Mission:
         self.config = config
         self.progress = progress
         self.log = log or (lambda msg: None)
+        self.stage = "while loading the fields"  # where the mission is, for a message when it is interrupted
         # validate cheap inputs first: nothing is loaded or written for a bad level or strategy
         self.levels: AltitudeLevels = altitude_levels(config.camera, config.gsd_levels_cm)
         if not config.adaptive:
@@ -90,6 +93,8 @@ class Mission:
         wall0 = time.perf_counter()
         rig = self._prepare(observer)
         status = "completed"
+        if self.progress is not None:
+            self.progress(0, len(rig.route))
         try:
             for stop in rig.route:
                 leg = self._fly(rig, stop)
@@ -120,9 +125,14 @@ class Mission:
         cfg = self.config
         field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
         self._check_resolvable(field, "--field")
+        cfg.check_field(field, "--field", self.plan_altitude)
+        cfg.check_eval_region(field)
         init_field = self._init_field()
+        self.stage = "while loading the network"
         segmenter = Segmenter(self._weights_for(field, init_field))
+        self.stage = "during the offline initialisation"
         strategy, init_info = build_strategy(cfg, self.levels, init_field, segmenter, self.log)
+        self.stage = "while building the world"
         coverage = coverage_plan(cfg.camera, field.data_mask, self.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
         route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask)
         field_map = FieldMap.for_field(field, cfg.map_cell_m)
@@ -135,6 +145,7 @@ class Mission:
             flight.sample_hook = observer.on_flight_sample
             observer.on_start(world.client, field, field_map, f"{cfg.strategy} on {field.name}")
         self.log(f"flying {len(coverage)} waypoints at {self.plan_altitude:.2f} m over {field.name} ({cfg.strategy})")
+        self.stage = FLIGHT_STAGE
         return _Rig(field, world, flight, segmenter, strategy, init_info, route, field_map, self.plan_altitude)
 
     def _init_field(self) -> Field | None:
@@ -144,6 +155,7 @@ class Mission:
         init_field = resolve_field(self.config.init_field, cache_dir=self.config.cache_dir)
         check_has_ground_truth(init_field, f"--init-field {self.config.init_field}")
         self._check_resolvable(init_field, "--init-field")
+        self.config.check_field(init_field, "--init-field", self.levels.h_min)  # the price of time plans it at h_min
         return init_field
 
     def _check_resolvable(self, field: Field, role: str) -> None:
@@ -179,7 +191,7 @@ class Mission:
         """The network's labels for the image; the vehicle hovers while it runs."""
         if capture.bands != rig.segmenter.bands:
             raise ValueError(f"capture bands {capture.bands} differ from the network's {rig.segmenter.bands}")
-        with rig.clock("segmentation"), Compute(rig.segmenter.threads) as compute:
+        with rig.clock("segmentation"), Compute(rig.segmenter.max_threads) as compute:
             prediction = rig.segmenter.segment(capture.rgb)
         with rig.clock("flight"):
             rig.flight.hover(self._latency(compute.network_s), "segmentation")

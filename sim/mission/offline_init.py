@@ -79,7 +79,8 @@ class RegionObserver:
     def __call__(self, waypoints: list[Pose], gsd_m: float) -> tuple[float, float]:
         rect = self.region_of(waypoints[0])
         captures = [self.world.capture(self.camera, w) for w in waypoints]
-        predictions = self.segmenter.segment([c.rgb for c in captures])
+        # one image at a time: the network is traced for batch 1 already, other batch sizes would each trace again
+        predictions = [self.segmenter.segment(c.rgb) for c in captures]
         self.images += len(captures)
         obs = observe_region(captures, predictions, self.world.field, rect)
         return obs.sigma, obs.miou

@@ -85,9 +85,10 @@ class Compute:
     """Times one compute step (the network, a decision) two ways.
 
     wall_s is the wall time; network_s, which `--compute-time measured` charges to the mission, is
-    the process CPU time over the step divided by the threads doing it: the time that work takes on
-    the cores it was given, whatever else the machine runs (OpenMP threads wait passively, so
-    waiting costs no CPU time; see sim.core.threads).
+    the process CPU time over the step divided by the threads it may use on a quiet machine
+    (`threads`): the time that work takes on this machine's cores when it has them to itself.
+    The CPU time of a step hardly depends on how many threads run it, so a network that falls
+    back to one thread because another process is busy (sim.core.threads) is charged the same.
     """
 
     def __init__(self, threads: int) -> None:
