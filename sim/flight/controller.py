@@ -22,6 +22,17 @@ Gains (defaults in ControllerGains) are per unit mass / inertia, chosen by bandw
 - position: k_x = 6.25 1/s^2, k_v = 5 1/s (2.5 rad/s, critically damped): 6x below the
   attitude loop, so the attitude looks instantaneous to it; the feed-forward terms do the
   tracking, the feedback only corrects the residual, which keeps the loop gentle on the motors.
+- position integral (opt-in, k_integral = 0 by default, so the default is the controller above
+  bit for bit): F_d += -m k_i int(e_x) dt, each axis's integral acceleration clipped to
+  integral_limit_mps2 (anti-windup).  Without it a steady wind W leaves a steady offset
+  e = (D W + m g theta) / (m k_x) = 0.048 m per m/s of wind: 0.040 from the drag force
+  (D = 0.5 N s/m) and 0.008 from the tilt theta = D W h / (J_y k_R) that the drag's moment about
+  the centre of mass (hubs h = 5 cm above it) leaves in the proportional attitude loop.  So the
+  0.1 m capture tolerance fails from about 2 m/s of wind at the vehicle (measured with
+  sim/flight/wind_envelope.py).
+  k_i = 3 1/s^3 puts the closed-loop poles of s^3 + (k_v + D/m) s^2 + k_x s + k_i at -3.8 and
+  -0.72 +- 0.52j (damping 0.8, the wind offset decays with about 1.4 s); Routh: stable for
+  k_i < (k_v + D/m) k_x = 33.
 
 Everything per step is plain Python float arithmetic (no numpy, no allocation beyond tuples that
 PyBullet already returns) because the controller runs at the physics rate, 240 Hz.
@@ -33,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.flight.vehicle import VehicleParams, rotation_from_quaternion
+from sim.flight.vehicle import PHYSICS_DT_S, VehicleParams, rotation_from_quaternion
 
 
 @dataclass(frozen=True)
@@ -50,6 +61,8 @@ class ControllerGains:
     min_thrust_fraction: float = 0.2  # of the weight: never command a free fall
     drag_feedforward: bool = True
     jerk_feedforward: bool = True
+    k_integral: float = 0.0           # 1/s^3, position-error integral; 0 = off (the default)
+    integral_limit_mps2: float = 5.0  # per axis clip of k_integral * integral (27 deg of tilt)
 
     def __post_init__(self) -> None:
         for name in ("k_position", "k_velocity", "k_attitude", "k_rate", "k_attitude_yaw", "k_rate_yaw"):
@@ -57,6 +70,13 @@ class ControllerGains:
                 raise ValueError(f"ControllerGains.{name} must be finite, got {getattr(self, name)!r}")
         if not (0.0 < self.max_tilt_deg < 90.0):
             raise ValueError(f"ControllerGains.max_tilt_deg must be in (0, 90), got {self.max_tilt_deg!r}")
+        if not (math.isfinite(self.k_integral) and self.k_integral >= 0.0) or (
+                self.k_integral > 0.0 and not self.k_integral < self.k_velocity * self.k_position):
+            raise ValueError(f"ControllerGains.k_integral must be 0 (off) or in (0, k_velocity * k_position) "
+                             f"(Routh), got {self.k_integral!r}")
+        if not (math.isfinite(self.integral_limit_mps2) and self.integral_limit_mps2 > 0):
+            raise ValueError(f"ControllerGains.integral_limit_mps2 must be a finite number > 0, "
+                             f"got {self.integral_limit_mps2!r}")
         if not (0.0 <= self.min_thrust_fraction < 1.0):
             raise ValueError(
                 f"ControllerGains.min_thrust_fraction must be in [0, 1), got {self.min_thrust_fraction!r}")
@@ -139,7 +159,8 @@ class Mixer:
 class SE3Controller:
     """Lee et al. geometric controller with acceleration, drag and jerk feed-forward."""
 
-    def __init__(self, params: VehicleParams, gains: ControllerGains | None = None) -> None:
+    def __init__(self, params: VehicleParams, gains: ControllerGains | None = None,
+                 dt_s: float = PHYSICS_DT_S) -> None:
         self.params = params
         self.gains = gains if gains is not None else ControllerGains()
         self.mixer = Mixer(params)
@@ -159,6 +180,11 @@ class SE3Controller:
         self._kr, self._kw = float(g.k_attitude), float(g.k_rate)
         self._kry, self._kwy = float(g.k_attitude_yaw), float(g.k_rate_yaw)
         self._jerk_ff = bool(g.jerk_feedforward)
+        # Position integral (compute() is called once per dt_s): state in m s, bound per axis.
+        self._ki = float(g.k_integral)
+        self._dt = float(dt_s)
+        self._i_bound = g.integral_limit_mps2 / self._ki if self._ki > 0 else 0.0
+        self.integral = [0.0, 0.0, 0.0]
         self._mix = self.mixer.mix
 
     def compute(self, pos, quat, vel, omega, ref_pos, ref_vel, ref_acc, ref_jerk, yaw_d: float,
@@ -175,6 +201,15 @@ class SE3Controller:
         fy = m * (ref_acc[1] - kx * (pos[1] - ref_pos[1]) - kv * (vel[1] - ref_vel[1])) + self.drag_xy * ref_vel[1]
         fz = (m * (ref_acc[2] + self.gravity - kx * (pos[2] - ref_pos[2]) - kv * (vel[2] - ref_vel[2]))
               + self.drag_z * ref_vel[2])
+        if self._ki > 0.0:
+            ig, dt, bound = self.integral, self._dt, self._i_bound
+            for i in range(3):
+                v = ig[i] + (pos[i] - ref_pos[i]) * dt
+                ig[i] = bound if v > bound else (-bound if v < -bound else v)
+            mki = m * self._ki
+            fx -= mki * ig[0]
+            fy -= mki * ig[1]
+            fz -= mki * ig[2]
         if fz < self.min_fz:
             fz = self.min_fz
         fh = math.sqrt(fx * fx + fy * fy)

@@ -19,6 +19,15 @@ max_tracking_error_m (2), a non-finite state, or a leg not settling within settl
 after its reference ended all raise FlightDiverged; telemetry flown so far stays in
 self.telemetry and the simulator refuses further commands.
 
+Fault injection (both off by default; then the loop is the same as without them, bit for bit):
+- wind=WindParams(...) (sim/flight/wind.py): a mean wind with shear plus Dryden or Gauss-Markov
+  gusts, advanced once per physics step at the vehicle's true state; it acts through the drag,
+  Quadrotor.apply getting the air-relative velocity v - w instead of the ground velocity.
+- sensor_noise=SensorNoise(...) (sim/flight/sensors.py): the controller gets a noisy position,
+  velocity (and optionally attitude); the physics, the guard, the tracking error, the capture
+  check and pose() keep the true state.
+The telemetry's last columns record the wind and the sensed-minus-true error.
+
 Loop cost per 1/240 s step: two PyBullet state reads, four rotor forces (drag included) and one
 yaw torque, one stepSimulation, and the controller at the full physics rate in plain floats;
 the reference is Ruckig's at_time (about 0.5 us), the jerk feed-forward its backward difference.
@@ -36,11 +45,15 @@ import pybullet as p
 
 from sim.core.pose import Pose
 from sim.flight.controller import ControllerGains, SE3Controller
+from sim.flight.sensors import PoseSensor, SensorNoise
 from sim.flight.telemetry import PHASE_CODES, Telemetry
 from sim.flight.trajectory import Leg, TrajectoryLimits, trapezoid_time
 from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, VehicleParams, default_params, yaw_from_quaternion
+from sim.flight.wind import WindModel, WindParams
 
 HOVER_PHASES = ("segmentation", "planning")
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO7 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 CAPTURE_TOLERANCE_M = 0.1
 """A waypoint is reached (and its image captured) within this distance; coverage plans overlap by it."""
 
@@ -85,7 +98,8 @@ class FlightSim:
                  speed_tolerance_mps: float = 0.1, telemetry_rate_hz: float = 20.0,
                  controller_gains: ControllerGains | None = None, max_tilt_deg: float = 60.0,
                  min_altitude_m: float = 0.3, max_tracking_error_m: float = 2.0,
-                 settle_timeout_s: float = 10.0, solver_iterations: int | None = None) -> None:
+                 settle_timeout_s: float = 10.0, solver_iterations: int | None = None,
+                 wind: WindParams | None = None, sensor_noise: SensorNoise | None = None) -> None:
         for name, v in (("position_tolerance_m", position_tolerance_m), ("speed_tolerance_mps", speed_tolerance_mps),
                         ("max_tracking_error_m", max_tracking_error_m), ("settle_timeout_s", settle_timeout_s),
                         ("min_altitude_m", min_altitude_m)):
@@ -95,6 +109,10 @@ class FlightSim:
             raise ValueError(f"FlightSim max_tilt_deg must be in (0, 180), got {max_tilt_deg!r}")
         if len(home) != 2 or not all(math.isfinite(float(c)) for c in home):
             raise ValueError(f"FlightSim home must be (x, y) finite metres, got {home!r}")
+        if wind is not None and not isinstance(wind, WindParams):
+            raise ValueError(f"FlightSim wind must be a WindParams or None, got {type(wind).__name__}")
+        if sensor_noise is not None and not isinstance(sensor_noise, SensorNoise):
+            raise ValueError(f"FlightSim sensor_noise must be a SensorNoise or None, got {type(sensor_noise).__name__}")
         self.params = params if params is not None else default_params()
         self.limits = limits if limits is not None else TrajectoryLimits()
         self.position_tolerance_m = float(position_tolerance_m)
@@ -120,7 +138,10 @@ class FlightSim:
             p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), physicsClientId=self.client)
         self.home = (float(home[0]), float(home[1]))
         self.vehicle = Quadrotor(self.client, self.params, position=self.home, yaw=0.0, dt_s=self.dt_s)
-        self.controller = SE3Controller(self.params, controller_gains)
+        self.controller = SE3Controller(self.params, controller_gains, dt_s=self.dt_s)
+        # Fault injection: the processes of this flight (None: off).
+        self.wind: WindModel | None = WindModel(wind, self.dt_s) if wind is not None else None
+        self.sensor: PoseSensor | None = PoseSensor(sensor_noise, self.dt_s) if sensor_noise is not None else None
         Telemetry(telemetry_rate_hz)  # validates the rate
         # Samples fall on physics steps: the recorded rate is 240 / round(240 / requested) Hz.
         self._telemetry_every = max(1, int(round(1.0 / (telemetry_rate_hz * self.dt_s))))
@@ -268,6 +289,10 @@ class FlightSim:
         k = self.physics_steps
         next_sample = k + (-k) % every
         err = speed2 = 0.0
+        wind_step = self.wind.step if self.wind is not None else None
+        measure = self.sensor.measure if self.sensor is not None else None
+        wv = self.wind.velocity if self.wind is not None else _ZERO3
+        serr = self.sensor.error if self.sensor is not None else _ZERO7
         while True:
             t = n * dt
             pos, quat = get_pose(body, physicsClientId=cid)
@@ -288,15 +313,15 @@ class FlightSim:
             if not airborne and pz > min_alt and motors_on:
                 airborne = self.airborne = True
             if not (err <= max_err_bound):  # also catches NaN
-                self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                self._trip(k, pos, quat, vel, rp, rv, err, leg_max, phase, leg_index,
                            f"tracking error {err:.2f} m exceeds {max_err_bound:.2f} m at "
                            f"({px:.2f}, {py:.2f}, {pz:.2f}), reference ({rp[0]:.2f}, {rp[1]:.2f}, {rp[2]:.2f})")
             if tilt_cos < cos_tilt:
-                self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                self._trip(k, pos, quat, vel, rp, rv, err, leg_max, phase, leg_index,
                            f"tilt {math.degrees(math.acos(max(-1.0, min(1.0, tilt_cos)))):.1f} deg exceeds "
                            f"{cfg.max_tilt_deg:.1f} deg at ({px:.2f}, {py:.2f}, {pz:.2f})")
             if airborne and pz < min_alt:
-                self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                self._trip(k, pos, quat, vel, rp, rv, err, leg_max, phase, leg_index,
                            f"altitude {pz:.2f} m below the {min_alt:.2f} m floor outside take-off "
                            f"at ({px:.2f}, {py:.2f})")
             # --- reached / done
@@ -308,7 +333,7 @@ class FlightSim:
                         err = math.sqrt(dx * dx + dy * dy + dz * dz)
                         break
                 if n >= max_steps:
-                    self._trip(k, pos, quat, vel, rp, rv, err, phase, leg_index,
+                    self._trip(k, pos, quat, vel, rp, rv, err, leg_max, phase, leg_index,
                                f"waypoint ({tx:.2f}, {ty:.2f}, {tz:.2f}) not reached within "
                                f"{cfg.settle_timeout_s:.1f} s after its {end_s:.2f} s reference "
                                f"(at ({px:.2f}, {py:.2f}, {pz:.2f}))")
@@ -317,19 +342,31 @@ class FlightSim:
                 speed2 = vel[0] * vel[0] + vel[1] * vel[1] + vel[2] * vel[2]
                 err = math.sqrt(dx * dx + dy * dy + dz * dz)
                 break
+            # --- faults: the wind over this step (drag sees the airspeed), the controller's view
+            if wind_step is not None:
+                wv = wind_step(pos, vel)
+                air = (vel[0] - wv[0], vel[1] - wv[1], vel[2] - wv[2])
+            else:
+                air = vel
+            if measure is not None:
+                spos, svel, squat = measure(pos, vel, quat)
+                serr = self.sensor.error
+            else:
+                spos, svel, squat = pos, vel, quat
             # --- control and physics
             if motors_on:
                 jerk[0] = (ra[0] - ax_prev) * inv_dt
                 jerk[1] = (ra[1] - ay_prev) * inv_dt
                 jerk[2] = (ra[2] - az_prev) * inv_dt
                 ax_prev, ay_prev, az_prev = ra[0], ra[1], ra[2]
-                compute(pos, quat, vel, omega, rp, rv, ra, jerk, yaw_d, yaw_rate_d, cmd)
-                apply(cmd, quat, vel, controller.rot)
+                compute(spos, squat, svel, omega, rp, rv, ra, jerk, yaw_d, yaw_rate_d, cmd)
+                # controller.rot is the rotation of the quaternion it was given: reuse it only if true
+                apply(cmd, quat, air, controller.rot if squat is quat else None)
             else:
-                apply(cmd, quat, vel)
+                apply(cmd, quat, air)
             if k == next_sample:
                 record(k * dt, pos, quat, vel, rp, rv, thrusts, err,
-                       phase if motors_on else PHASE_CODES["ground"], leg_index)
+                       phase if motors_on else PHASE_CODES["ground"], leg_index, wv, serr)
                 if hook is not None:
                     hook(k * dt, pos, quat)
                 next_sample += every
@@ -341,8 +378,13 @@ class FlightSim:
             self.max_tracking_error_m = leg_max
         return math.sqrt(speed2), err, leg_max
 
-    def _trip(self, k: int, pos, quat, vel, rp, rv, err, phase, leg_index, reason: str) -> None:
+    def _trip(self, k: int, pos, quat, vel, rp, rv, err, leg_max, phase, leg_index, reason: str) -> None:
         """Keep the state that tripped the guard in the telemetry, then raise FlightDiverged."""
         self.physics_steps = k
-        self.telemetry.record(k * self.dt_s, pos, quat, vel, rp, rv, self.vehicle.thrusts, err, phase, leg_index)
+        if leg_max > self.max_tracking_error_m:  # the diverged leg counts too
+            self.max_tracking_error_m = leg_max
+        wv = self.wind.velocity if self.wind is not None else _ZERO3
+        serr = self.sensor.error if self.sensor is not None else _ZERO7
+        self.telemetry.record(k * self.dt_s, pos, quat, vel, rp, rv, self.vehicle.thrusts, err, phase, leg_index,
+                              wv, serr)
         self._diverge(reason)

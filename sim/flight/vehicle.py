@@ -6,7 +6,8 @@ Physics (applied every physics step, the caller steps the world):
 - each thrust acts along the body z axis at the rotor's position (applyExternalForce,
   LINK_FRAME), so roll and pitch torques come from the lever arms, not from a shortcut;
 - the rotors' drag torques (k_m / k_f times the thrust, sign by spin direction) yaw the body;
-- a linear aerodynamic drag, anisotropic in the body frame, opposes the velocity.  At mapping
+- a linear aerodynamic drag, anisotropic in the body frame, opposes the velocity relative to the
+  air (the flight loop passes ground velocity minus wind, sim/flight/wind.py).  At mapping
   speeds it is mostly rotor drag (blade flapping, induced drag), so it acts at the rotor hubs:
   a quarter at each, in the same applyExternalForce call as that rotor's thrust.  Being 5 cm
   above the centre of mass, it also makes the small nose-up moment real rotor drag makes.
@@ -193,8 +194,10 @@ class Quadrotor:
         """Advance the motors one step towards `commands` (N) and apply rotor and drag loads.
 
         Must be called before every physics step: PyBullet clears external forces after each.
-        `quat` and `vel` are the current orientation and world velocity (from read_state);
-        `rot`, if given, is rotation_from_quaternion(*quat) already computed by the caller.
+        `quat` is the current orientation (from read_state) and `vel` the velocity the drag acts
+        on, world frame: the air-relative velocity, i.e. the ground velocity minus the wind (in still
+        air the ground velocity itself); `rot`, if given, is rotation_from_quaternion(*quat) already
+        computed by the caller.
         """
         thrusts = self.thrusts
         alpha = self.lag_alpha
