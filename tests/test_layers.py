@@ -25,8 +25,9 @@ RULES: dict[str, set[str]] = {
     "perception.training": {"sim.core", "sim.world", "perception"},
     "sim.datasets": {"sim.core", "sim.world"},
     "sim.mission": {"sim.core", "sim.world", "sim.flight", "planner", "perception"},
+    "sim.experiments": {"sim.core", "sim.world", "sim.flight", "planner", "perception", "sim.mission"},
     "entry": {"sim.core", "sim.world", "sim.flight", "planner", "perception", "perception.training",
-              "sim.mission", "sim.bench", "sim.datasets"},
+              "sim.mission", "sim.experiments", "sim.bench", "sim.datasets"},
 }
 # third-party packages a layer must not import
 FORBIDDEN: dict[str, set[str]] = {
@@ -36,7 +37,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "sim.flight": {"torch", "sklearn", "cv2"},
     "sim.world": {"torch", "sklearn", "ruckig"},
 }
-ENTRY_MODULES = {"sim.run", "sim.experiments", "sim.field_stats", "sim.field_preview"}
+ENTRY_MODULES = {"sim.run", "sim.field_stats", "sim.field_preview"}
 
 
 def layer_of(module: str) -> str:

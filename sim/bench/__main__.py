@@ -12,7 +12,8 @@ import resource
 import sys
 import time
 
-STAGES = ("fields", "render", "flight", "segment", "decision")
+STAGES = ("fields", "render", "flight", "segment", "decision", "mission", "mission-long")
+DEFAULT_SKIP = ("mission-long",)
 
 
 def peak_rss_mb() -> float:
@@ -43,14 +44,29 @@ def run_stage(name: str) -> dict:
         from sim.bench.decision import bench_decision
 
         return bench_decision()
+    if name == "mission":
+        from sim.bench.mission import SHORT, bench_mission
+
+        return bench_mission(SHORT, "mission")
+    if name == "mission-long":
+        from sim.bench.mission import LONG, bench_mission
+
+        return bench_mission(LONG, "mission_long")
     raise ValueError(f"unknown stage {name!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--skip", default="", help=f"comma-separated stages to skip: {','.join(STAGES)}")
+    parser.add_argument("--skip", default=",".join(DEFAULT_SKIP),
+                        help=f"comma-separated stages to skip, of {','.join(STAGES)} (default: {','.join(DEFAULT_SKIP)})")
+    parser.add_argument("--only", default="", help="comma-separated stages to run (overrides --skip)")
     args = parser.parse_args(argv)
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
+    only = {s.strip() for s in args.only.split(",") if s.strip()}
+    if only - set(STAGES):
+        parser.error(f"--only: unknown stage(s) {sorted(only - set(STAGES))}; expected some of {', '.join(STAGES)}")
+    if only:
+        skip = set(STAGES) - only
     unknown = skip - set(STAGES)
     if unknown:
         parser.error(f"--skip: unknown stage(s) {sorted(unknown)}; expected some of {', '.join(STAGES)}")

@@ -1,8 +1,18 @@
-"""ERFNet inference on one 480 x 360 image: the fast path (bf16 where supported) and fp32."""
+"""ERFNet inference on 480 x 360 images: the median, its tail over varied images, and under load.
+
+- segment_ms / segment_ms_fp32: median of one random image, fast path (bf16 where supported)
+  and fp32.
+- segment_ms_median / segment_ms_p99: over a varied set, renders of the default field at every
+  GSD level and several yaws plus all-black and half-black (half no-data) images, each segmented
+  several times in shuffled order, as a mission meets them.
+- segment_ms_loaded: the same set's median while one busy sibling process (a CPU-bound loop)
+  runs beside it; segment_ms_loaded_ratio is that over the quiet median.
+"""
 from __future__ import annotations
 
-import os
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -12,6 +22,11 @@ import torch
 from perception.erfnet import ERFNet
 from perception.inference import Segmenter
 from perception.weights import DEFAULT_WEIGHTS
+from sim.core.camera import CameraModel
+from sim.core.pose import Pose
+
+GSDS_CM = (1.0, 1.5, 2.0, 2.5, 3.0)
+BUSY_LOOP = "while True: pass"
 
 
 def median_segment_ms(seg: Segmenter, image: np.ndarray, repeats: int) -> float:
@@ -25,12 +40,44 @@ def median_segment_ms(seg: Segmenter, image: np.ndarray, repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_segment(weights: str | Path | None = None, repeats: int = 15) -> dict:
-    """Median ms to segment one 480 x 360 image (batch 1): bf16 path (where supported) and fp32.
+def varied_images(field_spec: str = "synthetic:0", per_gsd: int = 4) -> list[np.ndarray]:
+    """Renders at every GSD level and several yaws, an all-black image and a half-black one."""
+    from sim.world.field_io import resolve_field
+    from sim.world.world import World
 
-    Uses the shipped weights when present (speed does not depend on the values), else a
-    random-initialised ERFNet.
-    """
+    field = resolve_field(field_spec)
+    camera = CameraModel()
+    rng = np.random.default_rng(0)
+    images = []
+    with World(field) as world:
+        for g in GSDS_CM:
+            z = camera.altitude_for_gsd(g / 100.0)
+            for _ in range(per_gsd):
+                x, y = rng.uniform(0.2, 0.8) * field.width_m, rng.uniform(0.2, 0.8) * field.height_m
+                images.append(world.capture(camera, Pose(x, y, z, float(rng.uniform(-np.pi, np.pi)))).rgb)
+    black = np.zeros_like(images[0])
+    half = images[len(images) // 2].copy()
+    half[:, half.shape[1] // 2:] = 0
+    return images + [black, half]
+
+
+def time_images(seg: Segmenter, images: list[np.ndarray], rounds: int) -> list[float]:
+    """ms per call over `rounds` shuffled passes through the images (after one untimed pass)."""
+    for img in images:
+        seg.segment(img)
+    rng = np.random.default_rng(1)
+    times = []
+    for _ in range(rounds):
+        for i in rng.permutation(len(images)):
+            t0 = time.perf_counter()
+            seg.segment(images[i])
+            times.append((time.perf_counter() - t0) * 1000.0)
+    return times
+
+
+def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: int = 3) -> dict:
+    """The numbers of the module docstring. Uses the shipped weights when present (speed does
+    not depend on the values), else a random-initialised ERFNet."""
     path = Path(weights) if weights is not None else DEFAULT_WEIGHTS
     if weights is None and not path.is_file():
         torch.manual_seed(0)
@@ -39,12 +86,25 @@ def bench_segment(weights: str | Path | None = None, repeats: int = 15) -> dict:
     else:
         kwargs = {"weights": path}
         source = str(path)
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, size=(360, 480, 3), dtype=np.uint8)
-    result: dict = {"segment_weights": source, "segment_threads": os.cpu_count() or 1}
+    image = np.random.default_rng(0).integers(0, 256, size=(360, 480, 3), dtype=np.uint8)
     fast = Segmenter(precision="auto", **kwargs)
-    result["segment_precision"] = fast.precision
+    result: dict = {"segment_weights": source, "segment_threads": fast.max_threads, "segment_precision": fast.precision}
     result["segment_ms"] = round(median_segment_ms(fast, image, repeats), 2)
+    images = varied_images()
+    quiet = time_images(fast, images, rounds)
+    result["segment_ms_median"] = round(statistics.median(quiet), 2)
+    result["segment_ms_p99"] = round(float(np.percentile(quiet, 99)), 2)
+    result["segment_images"] = len(quiet)
+    sibling = subprocess.Popen([sys.executable, "-c", BUSY_LOOP])
+    try:
+        time.sleep(0.5)
+        loaded = time_images(fast, images, rounds)
+    finally:
+        sibling.kill()
+        sibling.wait()
+    result["segment_ms_loaded"] = round(statistics.median(loaded), 2)
+    result["segment_ms_loaded_p99"] = round(float(np.percentile(loaded, 99)), 2)
+    result["segment_ms_loaded_ratio"] = round(result["segment_ms_loaded"] / result["segment_ms_median"], 2)
     fp32 = Segmenter(precision="fp32", **kwargs)
     result["segment_ms_fp32"] = round(median_segment_ms(fp32, image, repeats), 2)
     return result

@@ -29,6 +29,7 @@ from planner.route import COVERAGE, Descent, Route, Stop
 from planner.strategies import Strategy
 from sim.core.capture import Capture
 from sim.core.field import Field
+from sim.core.process import process_age_s
 from sim.flight.simulator import CAPTURE_TOLERANCE_M, FlightDiverged, FlightSim, LegResult
 from sim.mission.config import MissionConfig
 from sim.mission.offline_init import build_strategy, check_has_ground_truth
@@ -66,6 +67,7 @@ class _Rig:
     images: list[ImageRecord] = dataclass_field(default_factory=list)
     descents: list[DescentRecord] = dataclass_field(default_factory=list)
     clock: StageClock = dataclass_field(default_factory=StageClock)
+    first_waypoint_s: float | None = None  # process age when the first waypoint was reached
 
 
 class Mission:
@@ -93,8 +95,6 @@ class Mission:
         wall0 = time.perf_counter()
         rig = self._prepare(observer)
         status = "completed"
-        if self.progress is not None:
-            self.progress(0, len(rig.route))
         try:
             for stop in rig.route:
                 leg = self._fly(rig, stop)
@@ -117,6 +117,7 @@ class Mission:
             legs=list(rig.flight.legs), field_map=rig.field_map, flight=rig.flight, renderer=renderer,
             init=rig.init_info, wall_s=time.perf_counter() - wall0,
             scores=score_map(rig.field_map, rig.field, self.config.eval_region_m), stage_wall_s=rig.clock.totals(),
+            first_waypoint_s=rig.first_waypoint_s,
         )
 
     # ------------------------------------------------------------------ the stages
@@ -144,8 +145,10 @@ class Mission:
         if observer is not None:
             flight.sample_hook = observer.on_flight_sample
             observer.on_start(world.client, field, field_map, f"{cfg.strategy} on {field.name}")
-        self.log(f"flying {len(coverage)} waypoints at {self.plan_altitude:.2f} m over {field.name} ({cfg.strategy})")
+        if self.progress is not None:
+            self.progress(0, len(route))
         self.stage = FLIGHT_STAGE
+        self.log(f"flying {len(coverage)} waypoints at {self.plan_altitude:.2f} m over {field.name} ({cfg.strategy})")
         return _Rig(field, world, flight, segmenter, strategy, init_info, route, field_map, self.plan_altitude)
 
     def _init_field(self) -> Field | None:
@@ -180,7 +183,10 @@ class Mission:
 
     def _fly(self, rig: _Rig, stop: Stop) -> LegResult:
         with rig.clock("flight"):
-            return rig.flight.fly_to(stop.pose)
+            leg = rig.flight.fly_to(stop.pose)
+        if rig.first_waypoint_s is None:
+            rig.first_waypoint_s = process_age_s()
+        return leg
 
     def _capture(self, rig: _Rig) -> Capture:
         """The image at the pose the vehicle actually holds, with its ground truth."""

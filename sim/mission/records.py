@@ -61,6 +61,7 @@ class MissionResult:
     wall_s: float
     scores: dict = dataclass_field(default_factory=dict)
     stage_wall_s: dict = dataclass_field(default_factory=dict)
+    first_waypoint_s: float | None = None  # wall seconds from process start to the first waypoint
 
 
 class StageClock:

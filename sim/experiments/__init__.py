@@ -1,0 +1,1 @@
+"""The paper's experiment: protocols of missions, flown in process or on Ray, tabulated and drawn."""

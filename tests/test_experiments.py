@@ -1,0 +1,96 @@
+"""Experiment protocols: parsing, expansion, resume, a failed run, the in-process fallback, outputs."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sim.experiments import runner
+from sim.experiments.__main__ import main
+from sim.experiments.protocol import builtin_protocols, get_protocol, load_protocol, protocol_from_dict
+from sim.experiments.summary import Point, curve_at, margin
+
+TINY = {"pairs": [{"test": "synthetic:3:16x10", "init": "synthetic:4:16x10"}], "strategies": ["lawnmower", "adaptive"],
+        "lawnmower_gsd_cm": [3.0], "levels_cm": [1.0, 2.0, 3.0], "seeds": [0], "compute_time_s": 0.05}
+
+
+def test_protocol_files_json_and_toml(tmp_path):
+    (tmp_path / "p.json").write_text(json.dumps(TINY))
+    (tmp_path / "p.toml").write_text(
+        'strategies = ["lawnmower", "adaptive"]\nlawnmower_gsd_cm = [3.0]\nlevels_cm = [1.0, 2.0, 3.0]\nseeds = [0, 1]\n'
+        'compute_time_s = 0.05\n[[pairs]]\ntest = "synthetic:3:16x10"\ninit = "synthetic:4:16x10"\n'
+        '[options.adaptive]\nprice_scale = 0.5\n')
+    pj, pt = load_protocol(tmp_path / "p.json"), load_protocol(tmp_path / "p.toml")
+    assert pj.name == "p" and pj.seeds == (0,) and pt.seeds == (0, 1)
+    runs = pt.runs()
+    assert [r.name for r in runs] == ["lawnmower-3", "adaptive"] * 2
+    assert runs[1].options == (("price_scale", 0.5),) and runs[0].gsd_cm == 3.0 and runs[1].gsd_cm is None
+    assert runs[1].run_dir == "synthetic_3_16x10/quadrotor/adaptive/seed0"
+    assert get_protocol(str(tmp_path / "p.toml")).name == "p"
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"pairs": []}, "pairs must be a non-empty list"),
+    ({"pairs": [{"test": "a"}]}, "each pair must be"),
+    ({**TINY, "strategies": ["spiral"]}, "unknown strategies"),
+    ({**TINY, "seeds": [-1]}, "seeds must be"),
+    ({**TINY, "compute_time_s": "measured"}, "compute_time_s must be a fixed number"),
+    ({**TINY, "levels_cm": [0.0]}, "levels_cm must hold numbers > 0"),
+    ({**TINY, "colour": "red"}, "unknown keys"),
+    ({**TINY, "options": {"adaptive": {"speed": 2}}}, "unknown options"),
+])
+def test_bad_protocols_name_the_key(bad, message):
+    with pytest.raises(ValueError, match=message):
+        protocol_from_dict(bad, "test.json")
+
+
+def test_builtin_protocols():
+    protos = builtin_protocols()
+    weedmap = protos["weedmap"]
+    assert [(t.split("/")[-1], i.split("/")[-1]) for t, i in weedmap.pairs] == [("weedmap-003", "weedmap-c"),
+                                                                                 ("weedmap-c", "weedmap-003")]
+    names = {r.name for r in weedmap.runs()}
+    assert {"lawnmower-1", "lawnmower-3", "adaptive", "non-adaptive", "linear"} <= names
+    assert all(r.compute_time_s == weedmap.compute_time_s > 0 for r in weedmap.runs())
+    with pytest.raises(ValueError, match="neither a built-in protocol"):
+        get_protocol("nonsense")
+
+
+def test_curve_is_flat_beyond_its_ends_and_margins_are_signed():
+    curve = [Point("lawnmower-3", 3.0, 0.5, 0, 100, 0, 10, 0, 1), Point("lawnmower-1", 1.0, 0.7, 0, 300, 0, 90, 0, 1)]
+    assert curve_at(curve, 200) == pytest.approx(0.6)
+    assert curve_at(curve, 50) == 0.5 and curve_at(curve, 500) == 0.7
+    assert margin(Point("adaptive", None, 0.65, 0, 200, 0, 30, 2, 1), curve) == pytest.approx(0.05)
+    assert margin(Point("slow", None, 0.6, 0, 400, 0, 30, 2, 1), curve) == pytest.approx(-0.1)
+
+
+@pytest.mark.slow
+def test_fly_resume_failure_and_outputs(tmp_path, monkeypatch, capsys):
+    proto = {**TINY, "pairs": TINY["pairs"] + [{"test": str(tmp_path / "missing-field"), "init": "synthetic:4:16x10"}]}
+    (tmp_path / "p.json").write_text(json.dumps(proto))
+    out = tmp_path / "out"
+    monkeypatch.setattr(runner, "ray_available", lambda: False)  # --workers 2 without Ray: in this process
+    rc = main(["--protocol", str(tmp_path / "p.json"), "--out", str(out), "--workers", "2", "--no-progress"])
+    assert rc == 1  # the missing field's runs failed, the others flew
+    err = capsys.readouterr().err
+    assert "Ray is not installed" in err and "missing-field" in err
+    rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(rows) == 4
+    done = [r for r in rows if r["status"] == "completed"]
+    assert {r["strategy"] for r in done} == {"lawnmower-3", "adaptive"}
+    for r in done:
+        for key in ("strategy", "gsd", "test_field", "init_field", "seed", "miou", "miou_interest", "time_s", "images",
+                    "descents", "run_dir"):
+            assert key in r, key
+        assert isinstance(r["time_s"], float) and isinstance(r["descents"], int)
+    assert all(r["status"].startswith("failed") for r in rows if r not in done)
+    summary = (out / "summary.md").read_text()
+    assert "synthetic_3_16x10" in summary and "Failed runs" in summary
+    assert (out / "fig_miou_time.png").stat().st_size > 10_000
+    stamp = {r["run_dir"]: (out / r["run_dir"].split(str(out) + "/")[1] / "results.json").stat().st_mtime_ns for r in done}
+    # rerun: the finished runs are read back, not flown again
+    rc = main(["--protocol", str(tmp_path / "p.json"), "--out", str(out), "--no-progress"])
+    rows2 = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert all(r.get("resumed") for r in rows2 if r["status"] == "completed")
+    for run_dir, mtime in stamp.items():
+        assert (out / run_dir.split(str(out) + "/")[1] / "results.json").stat().st_mtime_ns == mtime
