@@ -173,14 +173,14 @@ def test_steady_wind_acts_through_the_drag():
     leaves in the attitude loop, theta = D W h / (J k_R), whose thrust component m g theta adds."""
     w = 4.0
     sim = FlightSim(home=(0.0, 0.0), wind=WindParams(mean_speed_mps=w, roughness_length_m=0.0, gusts="none"),
-                    telemetry_rate_hz=60.0, settle_timeout_s=3.0)
+                    telemetry_rate_hz=60.0, settle_timeout_s=3.0, controller_gains=ControllerGains(k_integral=0.0))
     try:
         with pytest.raises(FlightDiverged, match="not reached"):  # 0.16 m off: never within the 0.1 m tolerance
             sim.fly_to(Pose(0.0, 0.0, 3.0))
         arr = sim.telemetry.arrays()
         late = arr["t"] > arr["t"][-1] - 1.0
         pr = default_params()
-        g = ControllerGains()
+        g = ControllerGains(k_integral=0.0)
         drag = pr.linear_drag_n_per_mps[0] * w
         theta = drag * pr.rotor_height_m / (pr.inertia_kg_m2[1] * g.k_attitude)
         offset = (drag + pr.weight_n * theta) / (pr.mass_kg * g.k_position)   # 0.19 m
@@ -190,7 +190,7 @@ def test_steady_wind_acts_through_the_drag():
         assert sim.max_tracking_error_m >= offset - 0.01  # the diverged leg counts in the maximum
     finally:
         sim.close()
-    # the opt-in position integral removes the offset
+    # the position integral (on by default) removes the offset
     sim = FlightSim(home=(0.0, 0.0), wind=WindParams(mean_speed_mps=w, roughness_length_m=0.0, gusts="none"),
                     controller_gains=ControllerGains(k_integral=3.0))
     try:

@@ -22,14 +22,19 @@ Gains (defaults in ControllerGains) are per unit mass / inertia, chosen by bandw
 - position: k_x = 6.25 1/s^2, k_v = 5 1/s (2.5 rad/s, critically damped): 6x below the
   attitude loop, so the attitude looks instantaneous to it; the feed-forward terms do the
   tracking, the feedback only corrects the residual, which keeps the loop gentle on the motors.
-- position integral (opt-in, k_integral = 0 by default, so the default is the controller above
-  bit for bit): F_d += -m k_i int(e_x) dt, each axis's integral acceleration clipped to
+- position integral (k_integral = 3 by default; 0 turns it off): F_d += -m k_i int(e_x) dt,
+  each axis's integral acceleration clipped to
   integral_limit_mps2 (anti-windup).  Without it a steady wind W leaves a steady offset
   e = (D W + m g theta) / (m k_x) = 0.048 m per m/s of wind: 0.040 from the drag force
   (D = 0.5 N s/m) and 0.008 from the tilt theta = D W h / (J_y k_R) that the drag's moment about
   the centre of mass (hubs h = 5 cm above it) leaves in the proportional attitude loop.  So the
   0.1 m capture tolerance fails from about 2 m/s of wind at the vehicle (measured with
-  sim/flight/wind_envelope.py).
+  sim/flight/wind_envelope.py), which is why real mapping UAVs hold position with integral
+  action and why it is on by default. It integrates all the time: the drag depends on the
+  airspeed, so the wind's share changes along a leg too (integrating only at rest was measured
+  to add seconds of settling per waypoint in wind). Its price is a slower recovery from a raw
+  step in the reference (12 % overshoot on a 5 m step against under 10 % without), which the
+  missions never command: their references are Ruckig trajectories.
   k_i = 3 1/s^3 puts the closed-loop poles of s^3 + (k_v + D/m) s^2 + k_x s + k_i at -3.8 and
   -0.72 +- 0.52j (damping 0.8, the wind offset decays with about 1.4 s); Routh: stable for
   k_i < (k_v + D/m) k_x = 33.
@@ -61,7 +66,7 @@ class ControllerGains:
     min_thrust_fraction: float = 0.2  # of the weight: never command a free fall
     drag_feedforward: bool = True
     jerk_feedforward: bool = True
-    k_integral: float = 0.0           # 1/s^3, position-error integral; 0 = off (the default)
+    k_integral: float = 3.0           # 1/s^3, position-error integral; 0 = off
     integral_limit_mps2: float = 5.0  # per axis clip of k_integral * integral (27 deg of tilt)
 
     def __post_init__(self) -> None:
