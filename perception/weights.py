@@ -4,6 +4,11 @@ The weights file holds only a state dict (loaded with ``torch.load(weights_only=
 code from the file ever runs).  The metadata ``<stem>.json`` beside it records what a user needs
 to trust and use the weights: input normalisation, classes, training fields, data size, epochs,
 validation mIoU per GSD bin and the parameter count.  Nothing git-specific is stored.
+
+Loading checks everything a mission would otherwise find out in flight: the file is a state dict
+whose keys and shapes match ERFNet, every value is finite (a diverged training run saves NaN
+weights of the right shape, which predict one class everywhere), and the metadata is readable
+with a valid normalisation, class count and bands; each error names the file.
 """
 from __future__ import annotations
 
@@ -60,6 +65,23 @@ def weights_bands(meta: dict[str, Any]) -> tuple[str, ...]:
     return tuple(bands) if bands else RGB_BANDS
 
 
+def validate_bands(bands: Any, where: str) -> None:
+    """Metadata "bands": absent, or the three channel names the network expects, in order."""
+    if bands is None:
+        return
+    if not (isinstance(bands, list) and len(bands) == 3 and all(isinstance(b, str) and b for b in bands)):
+        raise ValueError(f"{where}: bands must be a list of 3 channel names like [\"red\", \"green\", \"blue\"], got {bands!r}")
+
+
+def validate_num_classes(value: Any, where: str) -> int:
+    """Metadata "num_classes": an integer of at least 2 (default NUM_CLASSES when absent)."""
+    if value is None:
+        return NUM_CLASSES
+    if isinstance(value, bool) or not isinstance(value, int) or value < 2:
+        raise ValueError(f"{where}: num_classes must be an integer >= 2, got {value!r}")
+    return value
+
+
 def metadata_path(weights_path: str | Path) -> Path:
     """The metadata JSON that belongs to a weights file: same folder and stem, suffix .json."""
     return Path(weights_path).with_suffix(".json")
@@ -103,6 +125,8 @@ def load_metadata(path: str | Path) -> dict[str, Any]:
         raise FileNotFoundError(f"weights metadata {mpath} not found (expected beside {Path(path).name})")
     meta = read_json_object(mpath, "weights metadata")
     meta["input_normalisation"] = validate_normalisation(meta.get("input_normalisation"), str(mpath))
+    validate_bands(meta.get("bands"), str(mpath))
+    meta["num_classes"] = validate_num_classes(meta.get("num_classes"), str(mpath))
     return meta
 
 
@@ -136,6 +160,16 @@ def check_state_dict(state: dict[str, torch.Tensor], model: torch.nn.Module, whe
         raise ValueError(f"{where} does not match ERFNet: {len(wrong)} tensors of wrong shape, e.g. {k} {got} != {want}")
 
 
+def check_finite(state: dict[str, torch.Tensor], where: str) -> None:
+    """Raise ValueError naming `where` and the first tensor holding NaN or infinite values."""
+    bad = [(k, v) for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        name, tensor = bad[0]
+        count = int((~torch.isfinite(tensor)).sum())
+        raise ValueError(f"{where}: tensor {name} holds {count} of {tensor.numel()} values that are NaN or infinite "
+                         f"({len(bad)} such tensors in all); the weights are unusable (a diverged training run?)")
+
+
 def load_weights(path: str | Path | None = None) -> tuple[ERFNet, dict[str, Any]]:
     """Build an ERFNet, load weights from `path` (default DEFAULT_WEIGHTS), return (model in eval mode, metadata)."""
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
@@ -144,6 +178,7 @@ def load_weights(path: str | Path | None = None) -> tuple[ERFNet, dict[str, Any]
     num_classes = int(meta.get("num_classes", NUM_CLASSES))
     model = ERFNet(num_classes=num_classes)
     check_state_dict(state, model, f"ERFNet weights file {path}")
+    check_finite(state, f"ERFNet weights file {path}")
     model.load_state_dict(flush_subnormals(state))
     model.eval()
     return model, meta

@@ -1,10 +1,25 @@
-"""Mission scores and outputs: the fused map scored against the truth, results.json (written
-last, atomically), figures and telemetry."""
+"""Mission scores and outputs: the fused map scored against the truth, results.json, figures and
+telemetry.
+
+The output folder (--out) is written as a whole: every output (results.json, trajectory.png,
+map.png, telemetry.npz, telemetry.csv, and a video whose path lies inside the folder) goes into a
+temporary sibling folder, which is renamed into place only when it is complete, replacing the
+previous run's folder then (sim.core.io.atomic_dir). An error or an interrupt (Ctrl-C, SIGTERM)
+before that removes the temporary folder and leaves the old one as it was. So a folder named by
+--out holds one complete run, or nothing; results.json is written last and its presence still
+means the set is complete. Because the folder is replaced, it may hold only a previous run's
+outputs (check_output_folder refuses anything else before the mission starts), and its parent
+must be writable.
+"""
 from __future__ import annotations
 
+import os
 import platform
+import tempfile
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -14,11 +29,13 @@ from perception.regions import map_scores_in
 from sim.core.classes import CLASS_NAMES, label_thumbnail
 from sim.core.field import Field
 from sim.core.geometry import Rect
-from sim.core.io import write_json_atomic
+from sim.core.io import atomic_dir, write_json_atomic
 from sim.mission.plots import plot_map, plot_trajectory
 from sim.mission.records import ImageRecord, MissionResult, images_per_gsd
 
 RESULTS_FILE = "results.json"
+OUTPUT_FILES = (RESULTS_FILE, "trajectory.png", "map.png", "telemetry.npz", "telemetry.csv")
+"""What write_outputs puts in the output folder (a video inside it comes on top)."""
 
 
 def _scores_dict(scores: SegmentationScores) -> dict:
@@ -87,9 +104,70 @@ def results_dict(result: MissionResult) -> dict:
     }
 
 
+def _is_output_name(path: Path) -> bool:
+    """What a run writes into its folder: an output, a video (also in a subfolder), a temporary."""
+    if path.is_dir() and not path.is_symlink():
+        return all(p.is_dir() or p.suffix.lower() == ".mp4" for p in path.rglob("*"))
+    return path.is_file() and (path.name in OUTPUT_FILES or path.suffix.lower() == ".mp4"
+                               or (path.name.startswith(".") and ".tmp" in path.name))
+
+
+def check_output_folder(out: str | Path, option: str = "--out") -> None:
+    """Before anything loads: `out` can become a complete output set. It must be a folder or not
+    exist yet, hold nothing but a previous run's outputs (it is replaced as a whole), and its
+    parent must let a temporary folder be made (the new set is built there)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option} {out}: exists and is not a folder (expected a folder for {RESULTS_FILE}, "
+                         "figures and telemetry)")
+    if out.is_dir():
+        foreign = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir() if not _is_output_name(p))
+        if foreign:
+            raise ValueError(f"{option} {out}: the folder holds files that are not a run's outputs "
+                             f"({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}); a run replaces its "
+                             "output folder as a whole, so choose a new folder, an empty one or a previous run's")
+    resolved = out.resolve()
+    if resolved.parent == resolved:
+        raise ValueError(f"{option} {out}: the root folder cannot be an output folder")
+    check_creatable(resolved.parent, f"{option} {out}")
+
+
+def check_creatable(folder: Path, what: str) -> None:
+    """Make and remove a temporary folder in `folder` or its nearest existing ancestor: the only
+    reliable test that files can be created there (permissions, read-only mounts, /proc)."""
+    base = folder
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise ValueError(f"{what}: cannot create a folder under {base}, which is a file")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".uavsim-probe-", dir=base))
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot create files under {base} ({exc.strerror or exc})") from None
+
+
+@contextmanager
+def output_set(out_dir: str | Path) -> Iterator[Path]:
+    """Yield an empty staging folder beside out_dir; when the block completes it becomes out_dir
+    as a whole (the previous set replaced only then). On an exception or interrupt the staging
+    folder is removed and out_dir is left as it was. A symbolic link is followed (its target is
+    replaced, the link kept). A folder holding anything but a run's outputs is refused, never
+    replaced (check_output_folder)."""
+    check_output_folder(out_dir, "output folder")
+    with atomic_dir(Path(out_dir).resolve(), replace=True) as staging:
+        yield staging
+
+
 def write_outputs(result: MissionResult, out_dir: str | Path) -> Path:
-    """Figures and telemetry first, results.json last: its presence means the set is complete."""
-    out = Path(out_dir)
+    """Write the complete output set to out_dir (atomically, see the module docstring)."""
+    with output_set(out_dir) as staging:
+        write_output_files(result, staging)
+    return Path(out_dir) / RESULTS_FILE
+
+
+def write_output_files(result: MissionResult, out: Path) -> Path:
+    """Figures and telemetry first, results.json last, into `out` (a staging folder of output_set)."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     flight = result.flight
     title = f"{result.config.strategy} on {result.field.name}: mIoU {result.scores['miou']:.3f}, {flight.time_s:.0f} s"

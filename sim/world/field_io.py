@@ -13,7 +13,10 @@ WeedMap orthomosaic (Sa et al., Remote Sensing 2018)::
                                              or *_GroundTruth_iMap.png    (indexed 0, 1, 2)
 
 Image sizes are read from the file header (PNG IHDR, JPEG SOF) before decoding, so an image too
-large to hold is refused with a clear error instead of exhausting memory.
+large to hold is refused with a clear error instead of exhausting memory; so is a field larger
+than MAX_FIELD_SIZE_M on a side (a gsd_m in the wrong unit, not a field a multirotor maps).
+Truncated files are refused too: libpng fails on a PNG cut short, but libjpeg decodes a JPEG cut
+short with a warning and grey rows, so a JPEG must end with its EOI marker after the last scan.
 """
 from __future__ import annotations
 
@@ -39,6 +42,12 @@ from sim.core.io import atomic_dir, read_json_object, to_json
 WEEDMAP_DEFAULT_GSD_M = 0.010
 DEFAULT_FIELD_SPEC = "synthetic:0"
 MAX_IMAGE_PIXELS = 2**30  # OpenCV's own decode limit (CV_IO_MAX_IMAGE_PIXELS default)
+MAX_FIELD_SIZE_M = 10_000.0
+"""Largest field side (metres). 10 km is beyond any field a battery-powered multirotor maps in one
+mission (its lawnmower at 3 cm/px would need some 700,000 waypoints); larger means a gsd_m in the
+wrong unit (e.g. cm or mm given as metres), which would otherwise exhaust memory building the plan."""
+MAX_SEED = 2**32 - 1
+"""Seeds are 0 .. 2**32 - 1, what every random generator of the project (numpy, scikit-learn) accepts."""
 RGB_NAMES = ("rgb.png", "rgb.jpg", "rgb.jpeg")
 VALID_LABELS = (SOIL, CROP, WEED, IGNORE)
 WEEDMAP_COLOURS = {(0, 0, 0): SOIL, (0, 255, 0): CROP, (255, 0, 0): WEED}
@@ -115,6 +124,54 @@ def _jpeg_header(fh, path: Path) -> ImageHeader:
     raise ValueError(f"{path}: JPEG without a frame header (SOF); truncated or corrupt file")
 
 
+# a marker in entropy-coded data: 0xFF followed by anything but a stuffed 0x00, a restart marker or fill
+_JPEG_MARKER = re.compile(rb"\xff[^\x00\xd0-\xd7\xff]")
+
+
+def check_jpeg_complete(path: str | Path) -> None:
+    """Refuse a JPEG that stops before its end-of-image marker (EOI, FF D9) after the last scan.
+
+    libjpeg decodes such a file with only a warning ("Premature end of JPEG file") and fills the
+    missing rows with grey, which would become ground the mission maps. Segments are walked by
+    their lengths (an EXIF thumbnail's own EOI does not count); scans are searched for the next
+    marker in C (re), so a large file costs milliseconds.
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    pos = 2  # after SOI
+    while True:
+        m = _JPEG_MARKER.search(data, pos)
+        if m is None:
+            break
+        marker = data[m.start() + 1]
+        if marker == 0xD9:
+            return
+        if marker in (0xD8, 0x01):
+            pos = m.end()
+            continue
+        if m.end() + 2 > len(data):
+            break
+        (length,) = struct.unpack(">H", data[m.end():m.end() + 2])
+        pos = m.end() + length  # the segment's body; for SOS the scan follows it
+        if pos > len(data):
+            break
+    raise ValueError(f"{path}: truncated JPEG (no end-of-image marker after the last scan: the file stops "
+                     f"after {len(data)} bytes); re-export or re-copy the image")
+
+
+def check_field_extent(width_px: int, height_px: int, gsd_m: float, where: str) -> None:
+    """Refuse a field larger than MAX_FIELD_SIZE_M on a side, naming where its size comes from."""
+    w, h = width_px * gsd_m, height_px * gsd_m
+    if max(w, h) > MAX_FIELD_SIZE_M:
+        raise ValueError(f"{where}: gsd_m = {gsd_m:g} m/px makes the {width_px} x {height_px} px image a field of "
+                         f"{_metres(w)} x {_metres(h)}, above the limit of {_metres(MAX_FIELD_SIZE_M)} on a side "
+                         "(is gsd_m in metres per pixel?)")
+
+
+def _metres(value: float) -> str:
+    return f"{value / 1000:g} km" if value >= 1000 else f"{value:g} m"
+
+
 def available_memory_bytes() -> int | None:
     """MemAvailable from /proc/meminfo (None where it cannot be read)."""
     try:
@@ -148,10 +205,14 @@ def check_image_fits(path: str | Path, max_pixels: int = MAX_IMAGE_PIXELS, bytes
 
 
 def _imread(path: Path, flags: int, max_pixels: int, bytes_per_pixel: int) -> np.ndarray:
-    check_image_fits(path, max_pixels, bytes_per_pixel)
+    """Decode an image after checking its size, and that a JPEG is complete (libpng refuses a
+    truncated PNG itself: imread returns None)."""
+    hdr = check_image_fits(path, max_pixels, bytes_per_pixel)
+    if hdr.format == "jpeg":
+        check_jpeg_complete(path)
     img = cv2.imread(str(path), flags)
     if img is None:
-        raise ValueError(f"{path}: could not be decoded (corrupt image?)")
+        raise ValueError(f"{path}: could not be decoded (a truncated or corrupt {hdr.format.upper()} file?)")
     return img
 
 
@@ -213,6 +274,9 @@ def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) ->
     if not label_path.is_file():
         raise FileNotFoundError(f"field folder {folder}: missing labels.png")
     rgb_hdr, lab_hdr = check_image_fits(rgb_path, max_pixels, 8), check_image_fits(label_path, max_pixels, 2)
+    if lab_hdr.format != "png":
+        raise ValueError(f"{label_path}: labels must be a PNG (lossless), but the file is a {lab_hdr.format.upper()}")
+    check_field_extent(rgb_hdr.width, rgb_hdr.height, gsd, str(meta_path))
     if (rgb_hdr.width, rgb_hdr.height) != (lab_hdr.width, lab_hdr.height):
         raise ValueError(
             f"{label_path}: label image is {lab_hdr.width} x {lab_hdr.height} px but {rgb_path.name} is "
@@ -334,6 +398,7 @@ def load_weedmap(
     if not colour and not imap:
         raise FileNotFoundError(f"{gt_dir}: no *_GroundTruth_color.png or *_GroundTruth_iMap.png label image")
     rgb_hdr = check_image_fits(rgb_path, max_pixels, 8)
+    check_field_extent(rgb_hdr.width, rgb_hdr.height, gsd, f"WeedMap field {rgb_path}")
     if colour:
         label_path = colour[0]
         lab_hdr = check_image_fits(label_path, max_pixels, 12)
@@ -406,6 +471,17 @@ SYNTHETIC_SYNTAX = ("'synthetic:SEED[:WxH][:PRESET]' (e.g. synthetic:0, syntheti
                     "synthetic:7:patchy)")
 
 
+def _check_synthetic(spec: str, seed: int, width_m: float, height_m: float) -> None:
+    """A procedural field's seed and size, before anything is generated."""
+    if seed > MAX_SEED:
+        raise ValueError(f"synthetic field spec {spec!r}: SEED must be 0 .. {MAX_SEED}, got {seed}")
+    if not (width_m > 0 and height_m > 0):
+        raise ValueError(f"synthetic field spec {spec!r}: WxH must be > 0 m on both sides, got {width_m:g} x {height_m:g} m")
+    if max(width_m, height_m) > MAX_FIELD_SIZE_M:
+        raise ValueError(f"synthetic field spec {spec!r}: {width_m:g} x {height_m:g} m is above the limit of "
+                         f"{_metres(MAX_FIELD_SIZE_M)} on a side")
+
+
 def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m: float | None = None) -> Field:
     """A Field from a spec: a field folder, a WeedMap folder ('<path>' or '<path>#00X'), or a
     procedural field 'synthetic:SEED[:WxH][:PRESET]': SEED an integer, WxH the size in metres
@@ -414,6 +490,27 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
 
     Procedural fields come from the disk cache (UAVSIM_CACHE or <repo>/cache) when present.
     """
+    kind, where = _parse_spec(spec)
+    if kind == "synthetic":
+        from sim.world.procedural import PRESETS, load_or_generate
+
+        seed, w, h, preset = where
+        return load_or_generate(seed, w, h, cache_dir=cache_dir, config=PRESETS[preset])
+    path, field_id = where
+    if kind == "folder":
+        return load_field_folder(path)
+    return load_weedmap(path, field_id=field_id, gsd_m=weedmap_gsd_m)
+
+
+def check_field_spec(spec: str) -> None:
+    """What resolve_field checks before loading anything: the syntax, seed and size of a synthetic
+    spec; that a path is a field folder or a WeedMap folder. Cheap, for a command line to call
+    before anything expensive loads."""
+    _parse_spec(spec)
+
+
+def _parse_spec(spec: str) -> tuple[str, tuple]:
+    """("synthetic", (seed, w, h, preset)), ("folder", (path, None)) or ("weedmap", (path, field_id))."""
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError(f"field spec must be a non-empty string, got {spec!r}")
     spec = spec.strip()
@@ -421,7 +518,7 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
         m = _SYNTH.match(spec)
         if not m:
             raise ValueError(f"bad synthetic field spec {spec!r}: expected {SYNTHETIC_SYNTAX}, WxH in metres")
-        from sim.world.procedural import DEFAULT_HEIGHT_M, DEFAULT_PRESET, DEFAULT_WIDTH_M, PRESETS, load_or_generate
+        from sim.world.procedural import DEFAULT_HEIGHT_M, DEFAULT_PRESET, DEFAULT_WIDTH_M, PRESETS
 
         preset = m.group("preset") or DEFAULT_PRESET
         if preset not in PRESETS:
@@ -430,7 +527,8 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
         seed = int(m.group("seed"))
         w = float(m.group("w")) if m.group("w") else DEFAULT_WIDTH_M
         h = float(m.group("h")) if m.group("h") else DEFAULT_HEIGHT_M
-        return load_or_generate(seed, w, h, cache_dir=cache_dir, config=PRESETS[preset])
+        _check_synthetic(spec, seed, w, h)
+        return "synthetic", (seed, w, h, preset)
     path_str, field_id = spec, None
     if "#" in spec:
         path_str, field_id = spec.rsplit("#", 1)
@@ -440,7 +538,7 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
     if (path / "field.json").is_file():
         if field_id is not None:
             raise ValueError(f"field spec {spec!r}: '#{field_id}' only applies to WeedMap folders")
-        return load_field_folder(path)
+        return "folder", (path, None)
     if is_weedmap(path):
-        return load_weedmap(path, field_id=field_id, gsd_m=weedmap_gsd_m)
+        return "weedmap", (path, field_id)
     raise FileNotFoundError(f"field spec {spec!r}: {path} is neither a field folder (field.json) nor a WeedMap orthomosaic folder")

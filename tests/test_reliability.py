@@ -1,0 +1,381 @@
+"""Every input is checked before take-off, with a message naming the option or file; an
+interrupted run prints one line, exits 130 / 143 and never leaves a set that looks complete."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from perception.weights import DEFAULT_WEIGHTS, load_weights, metadata_path
+from sim.core.field import Field
+from sim.core.io import cache_dir
+from sim.mission.config import MAX_PLAN_WAYPOINTS, MissionConfig
+from sim.mission.results import OUTPUT_FILES, check_output_folder, write_outputs
+from sim.run import EXIT_BAD_INPUT, main, parse_seed
+from sim.world.field_io import load_field_folder, resolve_field, save_field_folder
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--field", "synthetic:3:16x10", "--init-field", "synthetic:4:16x10", "--gsd-levels", "1.0,2.0,3.0",
+        "--compute-time", "0.05", "--no-progress"]
+INTERNAL_NAMES = ("gsd_levels_cm", "lawnmower_gsd_cm", "random_state", "eval_region_m", "compute_time_s", "field_spec")
+
+
+def _field(h: int, w: int, gsd: float, seed: int = 0) -> Field:
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    return Field("tiny", rgb, rng.integers(0, 3, (h, w)).astype(np.uint8), gsd)
+
+
+@pytest.fixture
+def nothing_loads(monkeypatch):
+    """Fail the test if the mission gets as far as loading a field or the network."""
+    import sim.mission.conductor as conductor
+
+    def boom(*args, **kwargs):
+        raise AssertionError("loaded before the input was checked")
+
+    monkeypatch.setattr(conductor, "resolve_field", boom)
+    monkeypatch.setattr(conductor, "Segmenter", boom)
+
+
+@pytest.fixture
+def network_never_loads(monkeypatch):
+    """Fail the test if the mission gets as far as the network (the field may load)."""
+    import sim.mission.conductor as conductor
+
+    def boom(*args, **kwargs):
+        raise AssertionError("the network loaded before the input was checked")
+
+    monkeypatch.setattr(conductor, "Segmenter", boom)
+
+
+# ----------------------------------------------------------------------------- 1. --out
+
+
+def _bad_outs(tmp_path: Path) -> list[Path]:
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    outs = [a_file, a_file / "sub", foreign]
+    if Path("/proc/self").exists():
+        outs.append(Path("/proc/uavsim-out"))
+    return outs
+
+
+def test_a_bad_out_is_refused_before_anything_loads(tmp_path, capsys, nothing_loads):
+    for out in _bad_outs(tmp_path):
+        rc = main(["--strategy", "lawnmower", *TINY, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc == EXIT_BAD_INPUT, (out, err)
+        assert f"--out {out}" in err and "Traceback" not in err, err
+    assert (tmp_path / "a-file").read_text() == "x" and (tmp_path / "foreign" / "notes.txt").read_text() == "mine"
+
+
+def test_an_out_folder_may_hold_a_previous_run_only(tmp_path):
+    out = tmp_path / "out"
+    check_output_folder(out)  # not there yet
+    out.mkdir()
+    check_output_folder(out)  # empty
+    for name in (*OUTPUT_FILES, "mission.mp4"):
+        (out / name).write_text("old")
+    check_output_folder(out)
+    (out / "videos").mkdir()
+    (out / "videos" / "mission.mp4").write_text("old")  # a video in a subfolder: part of the set
+    check_output_folder(out)
+    (out / "videos" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="--out .*videos/.*replaces its output folder as a whole"):
+        check_output_folder(out)
+
+
+def test_a_bad_video_path_is_refused_before_anything_loads(tmp_path, capsys, nothing_loads):
+    (tmp_path / "dir.mp4").mkdir()
+    for video, message in ((tmp_path / "v.avi", "expected a .mp4"), (tmp_path / "dir.mp4", "is a folder")):
+        rc = main(["--strategy", "lawnmower", *TINY, "--video", str(video)])
+        err = capsys.readouterr().err
+        assert rc == EXIT_BAD_INPUT and "--video" in err and message in err, err
+
+
+# ----------------------------------------------------------------------------- 2. --eval-region
+
+
+def test_eval_region_outside_the_field_is_refused_before_the_network_loads(tmp_path, capsys, network_never_loads):
+    out = tmp_path / "out"
+    rc = main(["--strategy", "lawnmower", *TINY, "--eval-region", "100,100,200,200", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == EXIT_BAD_INPUT, err
+    assert "--eval-region 100,100,200,200" in err and "x 0 .. 16 m and y 0 .. 10 m" in err
+    assert not out.exists()
+
+
+def test_eval_region_is_checked_against_the_field_extent():
+    field = _field(300, 400, 0.01)  # 4 m x 3 m
+    MissionConfig(eval_region_m=(0.0, 0.0, 4.0, 3.0)).check_eval_region(field)  # the whole field
+    MissionConfig(eval_region_m=(1.0, 1.0, 2.0, 2.0)).check_eval_region(field)
+    for region in ((3.0, 0.0, 5.0, 1.0), (-1.0, 0.0, 1.0, 1.0), (100.0, 100.0, 200.0, 200.0)):
+        with pytest.raises(ValueError, match=r"--eval-region .*x 0 \.\. 4 m and y 0 \.\. 3 m"):
+            MissionConfig(eval_region_m=region).check_eval_region(field)
+
+
+# ----------------------------------------------------------------------------- 3. interrupts
+
+
+def _fly_and_signal(args: list[str], sig: int, wait_for: str, env: dict | None = None) -> tuple[int, list[str]]:
+    """Run sim.run, send `sig` as soon as stderr shows `wait_for`; (exit status, stderr lines)."""
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "sim.run", *args], cwd=ROOT, env={**os.environ, **(env or {})},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines = []
+    try:
+        for line in proc.stderr:
+            lines.append(line.rstrip("\n"))
+            if wait_for in line:
+                proc.send_signal(sig)
+                break
+        lines += proc.stderr.read().splitlines()
+        return proc.wait(timeout=120), lines
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _check_one_line(lines: list[str], start: str) -> None:
+    assert not any("Traceback" in line for line in lines), "\n".join(lines)
+    said = [line for line in lines if line.startswith("interrupted")]
+    assert len(said) == 1 and said[0] == lines[-1] and said[0].startswith(start), "\n".join(lines)
+    assert said[0].endswith("the caches are safe")
+
+
+def test_sigint_during_the_flight_keeps_the_previous_run(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    old = {name: f"old {name}" for name in (*OUTPUT_FILES, "mission.mp4")}
+    for name, text in old.items():
+        (out / name).write_text(text)
+    rc, lines = _fly_and_signal(["--strategy", "lawnmower", *TINY, "--out", str(out), "--video", str(out / "mission.mp4")],
+                                signal.SIGINT, "flying ")
+    assert rc == 130
+    _check_one_line(lines, "interrupted by SIGINT during the flight after 0 of 2 images")
+    assert "still holds the previous run's complete outputs" in lines[-1]
+    assert {p.name: p.read_text() for p in out.iterdir()} == old  # untouched: no new file beside the old ones
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging folder or temporary left
+
+
+def test_sigterm_during_the_offline_initialisation_writes_nothing(tmp_path):
+    cache = tmp_path / "cache"  # the shared fields and textures, but no initialisation yet
+    cache.mkdir()
+    for sub in ("fields", "ground"):
+        (cache_dir() / sub).mkdir(parents=True, exist_ok=True)
+        (cache / sub).symlink_to(cache_dir() / sub)
+    out = tmp_path / "out"
+    rc, lines = _fly_and_signal(["--strategy", "adaptive", *TINY, "--out", str(out)], signal.SIGTERM,
+                                "initialising the decision function", env={"UAVSIM_CACHE": str(cache)})
+    assert rc == 143
+    _check_one_line(lines, "interrupted by SIGTERM during the offline initialisation")
+    assert f"no results were written to {out}" in lines[-1]
+    assert not out.exists() and not (cache / "init").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]
+
+
+# ----------------------------------------------------------------------------- 4, 9, 10. outputs
+
+
+@pytest.fixture(scope="module")
+def one_pixel_mission(tmp_path_factory):
+    """A lawnmower flown at 3 cm/px over a field of one 3 cm pixel: (the field folder, the MissionResult)."""
+    from sim.mission.conductor import Mission
+
+    folder = save_field_folder(_field(1, 1, 0.03), tmp_path_factory.mktemp("one") / "field")
+    config = MissionConfig(strategy="lawnmower", field=str(folder), lawnmower_gsd_cm=3.0, compute_time_s=0.05)
+    return folder, Mission(config).run()
+
+
+def test_a_one_pixel_field_is_flown_and_fully_observed(one_pixel_mission):
+    _, result = one_pixel_mission
+    assert result.status == "completed" and len(result.images) == 1
+    assert result.scores["observed_fraction"] == 1.0
+    assert math.isfinite(result.scores["miou"])
+
+
+def test_a_lawnmower_at_1_cm_observes_the_whole_field(tmp_path):
+    out = tmp_path / "out"
+    assert main(["--strategy", "lawnmower", "--gsd", "1", *TINY, "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["observed_fraction"] == 1.0 and res["images"] >= 9 and math.isfinite(res["miou"])
+
+
+def test_an_interrupted_rewrite_keeps_the_old_set_whole(tmp_path, monkeypatch, one_pixel_mission):
+    import sim.mission.results as results
+
+    _, result = one_pixel_mission
+    out = tmp_path / "out"
+    write_outputs(result, out)
+    (out / "mission.mp4").write_text("the old run's video")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt  # as if Ctrl-C came while the figures are drawn, after trajectory.png
+
+    monkeypatch.setattr(results, "plot_map", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_outputs(result, out)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    monkeypatch.undo()
+    write_outputs(result, out)  # a complete rerun replaces the whole set, the old video too
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+
+
+def test_outputs_never_replace_a_folder_of_other_files(tmp_path, one_pixel_mission):
+    _, result = one_pixel_mission
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="output folder .*notes.txt.*replaces its output folder as a whole"):
+        write_outputs(result, tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_outputs_and_cache_entries_follow_the_umask(tmp_path, monkeypatch, one_pixel_mission, umask):
+    _, result = one_pixel_mission
+    old = os.umask(umask)
+    try:
+        out = write_outputs(result, tmp_path / "out").parent
+        entry_field = resolve_field("synthetic:5:2x2", cache_dir=tmp_path / "cache")
+    finally:
+        os.umask(old)
+    assert entry_field.width_px > 0
+    (entry,) = (tmp_path / "cache" / "fields").iterdir()
+    assert (out.stat().st_mode & 0o777) == 0o777 & ~umask
+    assert (entry.stat().st_mode & 0o777) == 0o777 & ~umask
+    for path in [out / name for name in OUTPUT_FILES] + list(entry.iterdir()):
+        assert (path.stat().st_mode & 0o777) == 0o666 & ~umask, path
+
+
+# ----------------------------------------------------------------------------- 5. truncated images
+
+
+def test_truncated_jpeg_and_png_are_refused_naming_the_file(tmp_path):
+    folder = save_field_folder(_field(200, 300, 0.01), tmp_path / "f")
+    (folder / "rgb.png").unlink()
+    assert cv2.imwrite(str(folder / "rgb.jpg"), np.random.default_rng(1).integers(0, 256, (200, 300, 3), dtype=np.uint8))
+    whole = (folder / "rgb.jpg").read_bytes()
+    assert load_field_folder(folder).width_px == 300  # the complete JPEG loads
+    (folder / "rgb.jpg").write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(ValueError, match=r"rgb\.jpg: truncated JPEG"):
+        load_field_folder(folder)
+    (folder / "rgb.jpg").write_bytes(whole)
+    labels = (folder / "labels.png").read_bytes()
+    (folder / "labels.png").write_bytes(labels[: len(labels) // 2])
+    with pytest.raises(ValueError, match=r"labels\.png: could not be decoded \(a truncated or corrupt PNG"):
+        load_field_folder(folder)
+    (folder / "labels.png").write_bytes(whole)  # a JPEG under the labels' name: lossy labels
+    with pytest.raises(ValueError, match=r"labels\.png: labels must be a PNG"):
+        load_field_folder(folder)
+
+
+# ----------------------------------------------------------------------------- 6. sizes
+
+
+def test_a_field_of_absurd_size_is_refused_from_its_header(tmp_path):
+    folder = save_field_folder(Field("big", np.zeros((500, 800, 3), np.uint8), np.zeros((500, 800), np.uint8), 0.01),
+                               tmp_path / "big")
+    meta = json.loads((folder / "field.json").read_text())
+    meta.pop("size_m")
+    (folder / "field.json").write_text(json.dumps({**meta, "gsd_m": 1000}))
+    with pytest.raises(ValueError, match=r"field\.json: gsd_m = 1000 m/px .* 800 km x 500 km, above the limit of 10 km"):
+        load_field_folder(folder)
+
+
+def test_synthetic_field_of_absurd_size_exits_2(capsys, nothing_loads):
+    assert main(["--strategy", "lawnmower", "--field", "synthetic:1:20000x10", "--no-progress"]) == EXIT_BAD_INPUT
+    assert "--field: synthetic field spec 'synthetic:1:20000x10'" in capsys.readouterr().err
+
+
+def test_a_plan_of_too_many_waypoints_is_refused_before_it_is_built():
+    field = Field("wide", np.zeros((2000, 2000, 3), np.uint8), np.zeros((2000, 2000), np.uint8), 4.0)  # 8 km x 8 km
+    config = MissionConfig(strategy="lawnmower")
+    with pytest.raises(ValueError, match=f"--field wide: covering .* waypoints, above the limit of {MAX_PLAN_WAYPOINTS:,}"):
+        config.check_field(field, "--field", config.camera.altitude_for_gsd(0.01))
+    config.check_field(_field(300, 400, 0.01), "--field", config.camera.altitude_for_gsd(0.01))
+    empty = Field("empty", np.zeros((30, 40, 3), np.uint8), np.full((30, 40), 255, np.uint8), 0.01)
+    with pytest.raises(ValueError, match="--init-field empty: the field has no data"):
+        config.check_field(empty, "--init-field", 16.5)
+
+
+# ----------------------------------------------------------------------------- 7, 8. options
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "soon"])
+def test_bad_gsd_names_the_option(capsys, value):
+    with pytest.raises(SystemExit) as exc:
+        main(["--strategy", "lawnmower", "--gsd", value])
+    err = capsys.readouterr().err
+    assert exc.value.code == EXIT_BAD_INPUT and "argument --gsd:" in err
+    assert not any(name in err for name in INTERNAL_NAMES)
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--strategy", "adaptive", "--gsd-levels", "1,1,3"], "--gsd-levels"),
+    (["--strategy", "adaptive", "--gsd-levels", "0.1,3"], "--gsd-levels"),
+    (["--strategy", "lawnmower", "--gsd", "500"], "--gsd"),
+    (["--strategy", "lawnmower", "--price-scale", "nan"], "--price-scale"),
+])
+def test_messages_name_the_option_not_internal_names(capsys, nothing_loads, argv, option):
+    assert main(argv + ["--no-progress"]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert f"error: {option}:" in err and not any(name in err for name in INTERNAL_NAMES), err
+    with pytest.raises(ValueError, match="^--gsd:"):
+        MissionConfig(strategy="lawnmower", lawnmower_gsd_cm=0.0)
+
+
+@pytest.mark.parametrize("value", ["-1", "4294967296", "1e20", "seven"])
+def test_bad_seed_is_refused_by_argparse(capsys, value):
+    with pytest.raises(SystemExit) as exc:
+        main(["--strategy", "lawnmower", "--seed", value])
+    err = capsys.readouterr().err
+    assert exc.value.code == EXIT_BAD_INPUT and "argument --seed: expected an integer 0 .. 4294967295" in err
+    assert "random_state" not in err and "synthetic" not in err
+
+
+def test_seed_range():
+    assert parse_seed("0") == 0 and parse_seed("4294967295") == 2**32 - 1
+    with pytest.raises(ValueError, match="--seed: expected an integer 0 .. 4294967295"):
+        MissionConfig(seed=-1)
+    with pytest.raises(ValueError, match="SEED must be 0 .. 4294967295"):
+        resolve_field("synthetic:4294967296:2x2")
+
+
+# ----------------------------------------------------------------------------- 11. weights
+
+
+def _broken_weights(tmp_path: Path, value: float) -> tuple[Path, str]:
+    state = torch.load(DEFAULT_WEIGHTS, map_location="cpu", weights_only=True)
+    name = [k for k, v in state.items() if v.is_floating_point()][5]
+    state[name] = torch.full_like(state[name], value)
+    path = tmp_path / "broken.pt"
+    torch.save(state, path)
+    metadata_path(path).write_text(metadata_path(DEFAULT_WEIGHTS).read_text())
+    return path, name
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_non_finite_weights_are_refused_naming_file_and_tensor(tmp_path, value):
+    path, name = _broken_weights(tmp_path, value)
+    with pytest.raises(ValueError, match=rf"broken\.pt: tensor {name} holds \d+ of \d+ values that are NaN or infinite"):
+        load_weights(path)
+
+
+def test_non_finite_weights_stop_the_run_before_anything_loads(tmp_path, capsys, nothing_loads):
+    path, name = _broken_weights(tmp_path, float("nan"))
+    assert main(["--strategy", "lawnmower", *TINY, "--weights", str(path)]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "--weights:" in err and "broken.pt" in err and name in err
