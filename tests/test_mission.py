@@ -79,7 +79,7 @@ def test_compute_charges_cpu_time_per_thread_not_waiting():
         t0 = time.process_time()
         while time.process_time() - t0 < 0.03:
             pass
-    assert busy.network_s == pytest.approx(busy.wall_s, rel=0.3) and busy.network_s <= busy.wall_s
+    assert 0.03 <= busy.network_s + 1e-3 and busy.network_s <= busy.wall_s  # its CPU time, however loaded the machine
 
 
 def test_compute_time_parsing():

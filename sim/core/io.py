@@ -74,6 +74,8 @@ def atomic_dir(path: str | Path, replace: bool = True) -> Iterator[Path]:
             if replace or not path.exists():
                 raise  # with replace=False a concurrent writer may have won the race: fine
     finally:
+        if old is not None and old.exists() and not path.exists():
+            os.replace(old, path)  # interrupted between the two renames: the old set comes back whole
         for leftover in (tmp, old):
             if leftover is not None and leftover.exists():
                 shutil.rmtree(leftover, ignore_errors=True)
