@@ -99,6 +99,7 @@ def results_dict(result: MissionResult) -> dict:
         "max_capture_speed_mps": max((leg.capture_speed_mps for leg in legs), default=0.0),
         "wall_s": result.wall_s,
         "wall_per_stage_s": result.stage_wall_s,
+        "first_waypoint_s": result.first_waypoint_s,
         "machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
         "per_image": [image_row(r) for r in result.images],
     }

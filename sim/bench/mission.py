@@ -1,0 +1,54 @@
+"""Whole missions, end to end: process start to results.json, as a user runs them.
+
+Each mission is a `python -m sim.run` subprocess with a fixed compute time, flown once to warm
+the caches (field, textures, initialisation) and then timed. The real-time factor is mission
+time (the flown physics' clock) over the second run's wall time.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SHORT = ("--strategy", "lawnmower", "--gsd", "3", "--compute-time", "0.05")
+"""The short mission: the default field at 3 cm/px (20 images, about 2 minutes flown)."""
+LONG = ("--strategy", "lawnmower", "--gsd", "1", "--compute-time", "0.05")
+"""The long one: the default field at 1 cm/px (about 170 images, 10 minutes flown)."""
+
+
+def fly(args: tuple[str, ...], out: Path) -> tuple[float, float, dict]:
+    """(wall seconds of the whole process, its peak resident memory in MB, its results.json)."""
+    with tempfile.TemporaryFile("w+") as log:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-m", "sim.run", *args, "--no-progress", "--out", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=log)
+        _, status, usage = os.wait4(proc.pid, 0)  # wait4: the child's own peak memory
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            log.seek(0)
+            raise RuntimeError(f"sim.run {' '.join(args)} failed ({proc.returncode}): {log.read().strip()[-500:]}")
+    return wall, usage.ru_maxrss / 1024.0, json.loads((out / "results.json").read_text())
+
+
+def bench_mission(args: tuple[str, ...] = SHORT, prefix: str = "mission") -> dict:
+    """Real-time factor, wall time, time to the first waypoint and per-stage wall time per image."""
+    with tempfile.TemporaryDirectory(prefix="uavsim-bench-") as tmp:
+        fly(args, Path(tmp) / "warm")
+        wall, rss_mb, res = fly(args, Path(tmp) / "timed")
+    images = max(1, res["images"])
+    flown = res["time_s"]["total"]
+    return {
+        f"{prefix}_rtf": flown / wall,
+        f"{prefix}_wall_s": wall,
+        f"{prefix}_flown_s": flown,
+        f"{prefix}_images": res["images"],
+        "first_waypoint_s": res.get("first_waypoint_s"),
+        f"{prefix}_ms_per_image": {k: round(1000.0 * v / images, 2) for k, v in res.get("wall_per_stage_s", {}).items()},
+        f"{prefix}_loop_s": sum(res.get("wall_per_stage_s", {}).values()),
+        f"{prefix}_peak_rss_mb": round(rss_mb, 1),
+    }
