@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
+from planner.altitudes import DEFAULT_GSD_LEVELS_CM
+from sim.cli import gsd_levels, parse_gsd
 from sim.core.camera import CameraModel
 from sim.core.io import atomic_path, finite_or_none, json_default
 from sim.world.field_io import resolve_field
@@ -143,23 +144,6 @@ def plot_maps(entries: list[tuple[FieldStatistics, CellGrid]], out: str | Path, 
 # CLI
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of cm/px, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be > 0 cm/px, got {text!r}")
-    return value
-
-
-def _gsd_levels(text: str) -> tuple[float, ...]:
-    try:
-        return parse_gsd_levels(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim.field_stats", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -167,9 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON list (one object per field) as the last line")
     p.add_argument("--correlogram", action="store_true", help="include the weed correlogram (lags, r, pairs) in the JSON")
     p.add_argument("--plot", metavar="OUT.png", type=Path, help="write per-footprint sigma / weed maps of the fields side by side")
-    p.add_argument("--plot-gsd", type=_positive_float, default=DEFAULT_PLOT_GSD_CM, metavar="CM",
+    p.add_argument("--plot-gsd", type=parse_gsd, default=DEFAULT_PLOT_GSD_CM, metavar="CM",
                    help=f"GSD (cm/px) whose footprints the maps show (default {DEFAULT_PLOT_GSD_CM:g})")
-    p.add_argument("--gsd-levels", type=_gsd_levels, default=DEFAULT_GSD_LEVELS_CM, metavar="LIST",
+    p.add_argument("--gsd-levels", type=gsd_levels, default=DEFAULT_GSD_LEVELS_CM, metavar="LIST",
                    help="GSD levels in cm/px, comma-separated (default: " + ",".join(f"{x:g}" for x in DEFAULT_GSD_LEVELS_CM) + ")")
     p.add_argument("--partial-cells", action="store_true",
                    help="also keep the lawnmower's overhanging edge cells when half labelled (default: complete cells only)")

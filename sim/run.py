@@ -16,18 +16,17 @@ complete (sim.mission.results).
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
-import threading
-from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass
+from contextlib import nullcontext
 from pathlib import Path
-from typing import Iterator
 
-from planner.altitudes import DEFAULT_GSD_LEVELS_CM, parse_gsd_levels
+from planner.altitudes import DEFAULT_GSD_LEVELS_CM
 from planner.strategies import STRATEGY_NAMES
-from sim.mission.config import DEFAULT_INIT_FIELD_SPEC, MissionConfig
+from sim.cli import gsd_levels, parse_compute_time, parse_gsd, parse_region, parse_seed, wind
+from sim.flight.profiles import DEFAULT_PROFILE, PROFILES
+from sim.interrupts import Interrupted, RunState, interrupts_raise
+from sim.mission.config import DEFAULT_INIT_FIELD_SPEC, SENSOR_NOISE, MissionConfig
 from sim.world.field_io import MAX_SEED, check_field_spec
 
 EXIT_FAILED = 1
@@ -35,65 +34,6 @@ EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
 EXIT_SIGNAL_BASE = 128
 """An interrupted run exits 128 + the signal's number, like a shell: 130 for SIGINT, 143 for SIGTERM."""
-INTERRUPT_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-# ------------------------------------------------------------------------------ argument types
-
-
-def parse_compute_time(text: str) -> float | None:
-    """'measured' -> None (hover for the measured compute time), else fixed seconds >= 0."""
-    if text == "measured":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'measured' or a number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}")
-    return value
-
-
-def parse_seed(text: str) -> int:
-    """An integer 0 .. 2**32 - 1: every generator the seed reaches (numpy, scikit-learn) accepts those."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer 0 .. {MAX_SEED}, got {text!r}") from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"expected an integer 0 .. {MAX_SEED}, got {text!r}")
-    return value
-
-
-def parse_gsd(text: str) -> float:
-    """A finite GSD > 0 in cm/px (whether the vehicle can fly it is MissionConfig's check)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a GSD in cm/px, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite GSD > 0 cm/px, got {text!r}")
-    return value
-
-
-def _levels(text: str) -> tuple[float, ...]:
-    try:
-        return parse_gsd_levels(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def parse_region(text: str) -> tuple[float, float, float, float]:
-    """'X0,Y0,X1,Y1' in metres (world frame: x east, y north, field from (0, 0))."""
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X0,Y0,X1,Y1 in metres, got {text!r}") from None
-    if len(values) != 4:
-        raise argparse.ArgumentTypeError(f"expected four numbers X0,Y0,X1,Y1, got {text!r}")
-    if not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected four finite numbers X0,Y0,X1,Y1 (metres), got {text!r}")
-    return values  # type: ignore[return-value]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -104,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="mission field: a field folder, a WeedMap folder, or synthetic:SEED[:WxH] (default synthetic:SEED)")
     ap.add_argument("--init-field", default=DEFAULT_INIT_FIELD_SPEC,
                     help=f"labelled field for the offline initialisation (default {DEFAULT_INIT_FIELD_SPEC})")
-    ap.add_argument("--gsd-levels", type=_levels, default=DEFAULT_GSD_LEVELS_CM,
+    ap.add_argument("--gsd-levels", type=gsd_levels, default=DEFAULT_GSD_LEVELS_CM,
                     help="GSD levels in cm/px, comma separated (default 1.0,1.5,2.0,2.5,3.0)")
     ap.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
     ap.add_argument("--seed", type=parse_seed, default=0,
@@ -117,85 +57,17 @@ def build_parser() -> argparse.ArgumentParser:
                          "lower values descend more")
     ap.add_argument("--eval-region", type=parse_region, default=None, metavar="X0,Y0,X1,Y1",
                     help="also report the map's mIoU inside this rectangle (metres), e.g. a part held out from training")
+    ap.add_argument("--vehicle", default=DEFAULT_PROFILE,
+                    help=f"vehicle profile: {', '.join(PROFILES)} or a profile .json file (default {DEFAULT_PROFILE})")
+    ap.add_argument("--wind", type=wind, default=(0.0, 270.0), metavar="SPEED[:FROM_DEG]",
+                    help="mean wind at 6.1 m in m/s with Dryden gusts, and where it comes from (default 0: calm)")
+    ap.add_argument("--sensor-noise", choices=SENSOR_NOISE, default="none",
+                    help="noise on the state the controller sees (rtk: RTK-GNSS-like; default none)")
     ap.add_argument("--out", type=Path, default=None,
                     help="output folder for results.json, figures and telemetry (replaced as a whole by a complete set)")
     ap.add_argument("--video", type=Path, default=None, help="write an H.264 mp4 of the mission")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
-
-
-# ------------------------------------------------------------------------------ interrupts
-
-
-class Interrupted(BaseException):
-    """SIGINT or SIGTERM, raised in the main thread so that every cleanup runs on the way out
-    (a BaseException, like KeyboardInterrupt, so no `except Exception` swallows it)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-@contextmanager
-def interrupts_raise() -> Iterator[None]:
-    """While the run lasts, SIGINT and SIGTERM raise Interrupted in the main thread; a second
-    signal while the run cleans up is ignored (the cleanup takes a moment and must finish).
-    The previous handlers come back afterwards."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # signal handlers can only be set from the main thread; KeyboardInterrupt still works
-        return
-    received: list[int] = []
-
-    def handler(signum: int, frame) -> None:
-        if not received:
-            received.append(signum)
-            raise Interrupted(signum)
-
-    previous = {s: signal.signal(s, handler) for s in INTERRUPT_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-@dataclass
-class RunState:
-    """Where the run is and what it has written, for the one line an interrupt prints."""
-
-    out: Path | None = None
-    previous_set: bool = False  # --out held a complete earlier run when this one started
-    mission: object | None = None  # the Mission, once built: its stage says where it is
-    stage: str | None = None  # after the mission: writing the outputs, or done
-    images: int = 0
-    planned: int = 0
-    staged: bool = False  # partial outputs existed (a video temporary, files in the staging folder)
-    written: bool = False  # the output set was renamed into place
-
-    def where(self) -> str:
-        if self.stage is not None:
-            return self.stage
-        if self.mission is None:
-            return "while checking the inputs"
-        from sim.mission.conductor import FLIGHT_STAGE  # loaded already, with the mission
-
-        if self.mission.stage == FLIGHT_STAGE:
-            return f"{FLIGHT_STAGE} after {self.images} of {self.planned} images"
-        return self.mission.stage
-
-    def kept(self) -> str:
-        if self.written:
-            return f"the outputs in {self.out} are complete"
-        removed = " (the partial outputs were removed)" if self.staged else ""
-        if self.out is None:
-            return f"no results were written{removed}"
-        if self.previous_set:
-            return f"{self.out} still holds the previous run's complete outputs{removed}"
-        return f"no results were written to {self.out}{removed}"
-
-    def interrupted(self, signum: int) -> str:
-        name = signal.Signals(signum).name
-        return f"interrupted by {name} {self.where()}; {self.kept()}; the caches are safe"
 
 
 # ------------------------------------------------------------------------------ checks and run
@@ -213,7 +85,8 @@ def check_inputs(args: argparse.Namespace) -> MissionConfig:
     config = MissionConfig(
         strategy=args.strategy, field=args.field, init_field=args.init_field, gsd_levels_cm=args.gsd_levels,
         lawnmower_gsd_cm=args.gsd, renderer=args.renderer, seed=args.seed, compute_time_s=args.compute_time,
-        weights=args.weights, eval_region_m=args.eval_region, price_scale=args.price_scale,
+        weights=args.weights, eval_region_m=args.eval_region, price_scale=args.price_scale, vehicle=args.vehicle,
+        wind_mps=args.wind[0], wind_from_deg=args.wind[1], sensor_noise=args.sensor_noise,
     )
     specs = [("--field", config.field_spec)] + ([("--init-field", config.init_field)] if config.adaptive else [])
     for option, spec in specs:

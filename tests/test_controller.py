@@ -8,7 +8,8 @@ import pybullet as p
 import pytest
 
 from sim.flight.controller import ControllerGains, Mixer, SE3Controller, allocation_matrix
-from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, default_params
+from sim.flight.params import default_params
+from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor
 
 PARAMS = default_params()
 PD = ControllerGains(k_integral=0.0)  # the proportional-derivative loop alone, on raw steps

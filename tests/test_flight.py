@@ -9,9 +9,9 @@ import pytest
 
 from sim.core.pose import Pose
 from sim.flight.controller import ControllerGains, SE3Controller
+from sim.flight.params import default_params
 from sim.flight.simulator import FlightDiverged, FlightSim, LegResult
 from sim.flight.telemetry import COLUMNS, PHASE_CODES, load_npz
-from sim.flight.vehicle import default_params
 
 SETTLE_MARGIN_S = 1.5  # documented bound on flown_s - ruckig_duration_s
 

@@ -37,7 +37,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "sim.flight": {"torch", "sklearn", "cv2"},
     "sim.world": {"torch", "sklearn", "ruckig"},
 }
-ENTRY_MODULES = {"sim.run", "sim.field_stats", "sim.field_preview"}
+ENTRY_MODULES = {"sim.run", "sim.cli", "sim.interrupts", "sim.field_stats", "sim.field_preview"}
 
 
 def layer_of(module: str) -> str:

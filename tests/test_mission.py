@@ -9,6 +9,7 @@ import pytest
 
 from perception.regions import observe_region, region_sigma
 from perception.weights import DEFAULT_WEIGHTS, weights_for_bands
+from sim.cli import parse_compute_time
 from sim.core.camera import CameraModel
 from sim.core.capture import Capture, pixels_inside
 from sim.core.field import Field
@@ -16,7 +17,7 @@ from sim.core.geometry import Rect
 from sim.core.pose import Pose
 from sim.mission.config import MissionConfig
 from sim.mission.records import Compute
-from sim.run import EXIT_BAD_INPUT, main, parse_compute_time
+from sim.run import EXIT_BAD_INPUT, main
 from sim.world.render import image_to_field_matrix
 
 

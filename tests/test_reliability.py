@@ -16,11 +16,12 @@ import pytest
 import torch
 
 from perception.weights import DEFAULT_WEIGHTS, load_weights, metadata_path
+from sim.cli import parse_seed
 from sim.core.field import Field
 from sim.core.io import cache_dir
 from sim.mission.config import MAX_PLAN_WAYPOINTS, MissionConfig
 from sim.mission.results import OUTPUT_FILES, check_output_folder, write_outputs
-from sim.run import EXIT_BAD_INPUT, main, parse_seed
+from sim.run import EXIT_BAD_INPUT, main
 from sim.world.field_io import load_field_folder, resolve_field, save_field_folder
 
 ROOT = Path(__file__).resolve().parents[1]

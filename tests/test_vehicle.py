@@ -8,13 +8,11 @@ import xml.etree.ElementTree as ET
 import pybullet as p
 import pytest
 
+from sim.flight.params import DEFAULT_PARAMS_PATH, VehicleParams, default_params
 from sim.flight.vehicle import (
-    DEFAULT_PARAMS_PATH,
     DEFAULT_URDF_PATH,
     PHYSICS_DT_S,
     Quadrotor,
-    VehicleParams,
-    default_params,
     rotation_from_quaternion,
     yaw_from_quaternion,
 )

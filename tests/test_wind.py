@@ -11,10 +11,11 @@ from scipy.linalg import expm, solve_continuous_lyapunov
 from sim.core.pose import Pose
 from sim.flight import wind_envelope
 from sim.flight.controller import ControllerGains
+from sim.flight.params import default_params
 from sim.flight.sensors import PoseSensor, SensorNoise
 from sim.flight.simulator import FlightDiverged, FlightSim
 from sim.flight.telemetry import COLUMNS, GROUPS
-from sim.flight.vehicle import PHYSICS_DT_S, default_params
+from sim.flight.vehicle import PHYSICS_DT_S
 from sim.flight.wind import REFERENCE_HEIGHT_M, WindModel, WindParams, dryden_low_altitude, longitudinal_step, transverse_step
 
 FT = 0.3048

@@ -15,7 +15,9 @@ A user's protocol is a small JSON or TOML file with these keys (only `pairs` is 
                            the flight's random draws (gusts, sensor noise) where they are on
     compute_time_s  float  fixed compute time per image and decision (default 0.1): results must
                            not depend on how many runs share the machine
-    vehicles        list   vehicle profile names (default ["quadrotor"])
+    vehicles        list   vehicle profile names or files (sim.run --vehicle; default ["quadrotor"])
+    wind_mps        float  W20 mean wind with Dryden gusts, seeded per run (default 0: calm)
+    sensor_noise    str    none | rtk: noise on the state the controller sees (default none)
     renderer        str    auto | egl | tiny (default auto)
     options         dict   per strategy name, extra sim.run options, e.g.
                            {"adaptive": {"price_scale": 0.5}}
@@ -40,7 +42,7 @@ DEFAULT_SEEDS = (0, 1, 2)
 DEFAULT_COMPUTE_TIME_S = 0.1
 DEFAULT_VEHICLES = ("quadrotor",)
 KNOWN_KEYS = {"name", "pairs", "strategies", "lawnmower_gsd_cm", "levels_cm", "seeds", "compute_time_s", "vehicles",
-              "renderer", "options"}
+              "renderer", "options", "wind_mps", "sensor_noise"}
 OPTION_KEYS = {"price_scale"}
 
 
@@ -59,6 +61,8 @@ class RunSpec:
     vehicle: str
     renderer: str = "auto"
     options: tuple[tuple[str, Any], ...] = ()
+    wind_mps: float = 0.0
+    sensor_noise: str = "none"
 
     @property
     def run_dir(self) -> str:
@@ -83,6 +87,8 @@ class Protocol:
     vehicles: tuple[str, ...] = DEFAULT_VEHICLES
     renderer: str = "auto"
     options: dict = field(default_factory=dict)
+    wind_mps: float = 0.0
+    sensor_noise: str = "none"
 
     def runs(self) -> list[RunSpec]:
         """Every mission: per vehicle, pair and seed, the lawnmower at each GSD, then the other strategies."""
@@ -95,7 +101,7 @@ class Protocol:
                         opts = tuple(sorted(self.options.get(strategy, {}).items()))
                         common = dict(test_field=test, init_field=init, seed=seed, levels_cm=self.levels_cm,
                                       compute_time_s=self.compute_time_s, vehicle=vehicle, renderer=self.renderer,
-                                      options=opts)
+                                      options=opts, wind_mps=self.wind_mps, sensor_noise=self.sensor_noise)
                         if strategy == "lawnmower":
                             out += [RunSpec(f"lawnmower-{g:g}", "lawnmower", g, **common) for g in sorted(lm_gsds)]
                         else:
@@ -176,6 +182,15 @@ def protocol_from_dict(data: dict, where: str, default_name: str = "protocol") -
         if data["renderer"] not in ("auto", "egl", "tiny"):
             raise ValueError(f"{where}: renderer must be auto, egl or tiny, got {data['renderer']!r}")
         kw["renderer"] = data["renderer"]
+    if "wind_mps" in data:
+        w = data["wind_mps"]
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"{where}: wind_mps must be a number >= 0 (m/s), got {w!r}")
+        kw["wind_mps"] = float(w)
+    if "sensor_noise" in data:
+        if data["sensor_noise"] not in ("none", "rtk"):
+            raise ValueError(f"{where}: sensor_noise must be none or rtk, got {data['sensor_noise']!r}")
+        kw["sensor_noise"] = data["sensor_noise"]
     if "options" in data:
         opts = data["options"]
         if not isinstance(opts, dict) or not all(isinstance(v, dict) for v in opts.values()):

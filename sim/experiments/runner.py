@@ -35,7 +35,8 @@ def mission_config(spec: RunSpec, cache_dir: Path | None = None):
     return MissionConfig(
         strategy=spec.strategy, field=spec.test_field, init_field=spec.init_field, gsd_levels_cm=spec.levels_cm,
         lawnmower_gsd_cm=spec.gsd_cm, renderer=spec.renderer, seed=spec.seed, compute_time_s=spec.compute_time_s,
-        cache_dir=cache_dir, price_scale=float(opts.get("price_scale", 1.0)),
+        cache_dir=cache_dir, price_scale=float(opts.get("price_scale", 1.0)), vehicle=spec.vehicle,
+        wind_mps=spec.wind_mps, sensor_noise=spec.sensor_noise,
     )
 
 

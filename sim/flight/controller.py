@@ -49,7 +49,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.flight.vehicle import PHYSICS_DT_S, VehicleParams, rotation_from_quaternion
+from sim.flight.params import VehicleParams
+from sim.flight.vehicle import PHYSICS_DT_S, rotation_from_quaternion
 
 
 @dataclass(frozen=True)

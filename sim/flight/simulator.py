@@ -45,10 +45,11 @@ import pybullet as p
 
 from sim.core.pose import Pose
 from sim.flight.controller import ControllerGains, SE3Controller
+from sim.flight.params import VehicleParams, default_params
 from sim.flight.sensors import PoseSensor, SensorNoise
 from sim.flight.telemetry import PHASE_CODES, Telemetry
 from sim.flight.trajectory import Leg, TrajectoryLimits, trapezoid_time
-from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, VehicleParams, default_params, yaw_from_quaternion
+from sim.flight.vehicle import PHYSICS_DT_S, Quadrotor, yaw_from_quaternion
 from sim.flight.wind import WindModel, WindParams
 
 HOVER_PHASES = ("segmentation", "planning")

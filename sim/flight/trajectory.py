@@ -31,7 +31,8 @@ _AXIS_EPS_M = 1e-9
 
 @dataclass(frozen=True)
 class TrajectoryLimits:
-    """Kinematic limits of a leg: path speed (horizontal), vertical speed, acceleration, jerk, yaw."""
+    """Kinematic limits of a leg: path speed (horizontal), climb and descent speed, acceleration,
+    jerk, yaw. v_descent_mps None: the same as the climb (v_vertical_mps)."""
 
     v_horizontal_mps: float = 4.0
     v_vertical_mps: float = 2.0
@@ -40,12 +41,21 @@ class TrajectoryLimits:
     yaw_rate_radps: float = math.radians(60.0)
     yaw_acc_radps2: float = math.radians(90.0)
     yaw_jerk_radps3: float = math.radians(180.0)
+    v_descent_mps: float | None = None
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
+            if name == "v_descent_mps" and value is None:
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TrajectoryLimits.{name} must be a finite number > 0, got {value!r}")
+
+    def vertical_mps(self, dz: float) -> float:
+        """The vertical speed limit of a leg climbing (dz > 0) or descending (dz < 0)."""
+        if dz < 0 and self.v_descent_mps is not None:
+            return self.v_descent_mps
+        return self.v_vertical_mps
 
 
 def trapezoid_time(distance_m: float, v_max: float = 2.0, a_max: float = 2.0) -> float:
@@ -76,10 +86,11 @@ def axis_limits(delta: tuple[float, float, float], limits: TrajectoryLimits
         return ([limits.v_horizontal_mps] * 2 + [limits.v_vertical_mps], [limits.a_max_mps2] * 3,
                 [limits.j_max_mps3] * 3)
     u = [abs(d) / dist for d in delta]
+    v_vertical = limits.vertical_mps(delta[2])
     speed = limits.v_horizontal_mps
     if u[2] > 0:
-        speed = min(speed, limits.v_vertical_mps / u[2])
-    full_v = [limits.v_horizontal_mps, limits.v_horizontal_mps, limits.v_vertical_mps]
+        speed = min(speed, v_vertical / u[2])
+    full_v = [limits.v_horizontal_mps, limits.v_horizontal_mps, v_vertical]
     vel, acc, jerk = [], [], []
     for i in range(3):
         if abs(delta[i]) <= _AXIS_EPS_M:

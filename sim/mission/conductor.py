@@ -140,7 +140,8 @@ class Mission:
         world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
         first = coverage[0]
         home = (min(max(first.x, 0.0), field.width_m), min(max(first.y, 0.0), field.height_m))
-        flight = FlightSim(client=world.client, limits=cfg.limits, home=home, telemetry_rate_hz=cfg.telemetry_rate_hz)
+        flight = FlightSim(client=world.client, params=cfg.profile.params, limits=cfg.limits, home=home,
+                           telemetry_rate_hz=cfg.telemetry_rate_hz, wind=cfg.wind(), sensor_noise=cfg.noise())
         segmenter.warmup(cfg.camera.image_height_px, cfg.camera.image_width_px)  # tracing is not charged to the mission
         if observer is not None:
             flight.sample_hook = observer.on_flight_sample

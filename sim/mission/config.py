@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM, altitude_levels
@@ -16,12 +17,18 @@ from planner.coverage import grid_counts
 from planner.strategies import STRATEGY_NAMES
 from sim.core.camera import CameraModel
 from sim.core.field import Field
+from sim.flight.profiles import DEFAULT_PROFILE, VehicleProfile, load_profile
+from sim.flight.sensors import SensorNoise
 from sim.flight.trajectory import TrajectoryLimits
+from sim.flight.wind import WindParams
 from sim.world.field_io import MAX_SEED
 
 DEFAULT_INIT_FIELD_SPEC = "synthetic:1:30x20"
 NOMINAL_COMPUTE_S = 0.1
 """Per-image compute time assumed when pricing a descent under --compute-time measured."""
+MAX_WIND_MPS = 30.0
+"""Beyond the vehicle's reach by far (missions complete up to W20 = 12 m/s: sim.flight.wind_envelope)."""
+SENSOR_NOISE = ("none", "rtk")
 MAX_PLAN_WAYPOINTS = 100_000
 """Most waypoints of one coverage plan. 100,000 lawnmower stops at 1 cm/px cover about 1.5 km²
 and take days of simulated flight; a larger plan is a field too large for one mission (or a gsd_m
@@ -42,7 +49,10 @@ class MissionConfig:
     compute_time_s: float | None = None  # None: measured
     weights: Path | None = None
     camera: CameraModel = CameraModel()
-    limits: TrajectoryLimits = TrajectoryLimits()
+    vehicle: str = DEFAULT_PROFILE  # a vehicle profile name or file (sim.flight.profiles)
+    wind_mps: float = 0.0  # W20 mean wind with Dryden gusts (sim.flight.wind); 0: calm
+    wind_from_deg: float = 270.0  # where the wind comes from, clockwise from north
+    sensor_noise: str = "none"  # noise on the state the controller sees: none | rtk
     map_cell_m: float | None = 0.01
     telemetry_rate_hz: float = 20.0
     cache_dir: Path | None = None
@@ -52,6 +62,28 @@ class MissionConfig:
     def __post_init__(self) -> None:
         self._check_options()
         self._check_levels()
+
+    @cached_property
+    def profile(self) -> VehicleProfile:
+        """The vehicle and its trajectory limits (errors name --vehicle)."""
+        try:
+            return load_profile(self.vehicle)
+        except (ValueError, FileNotFoundError) as exc:
+            raise type(exc)(str(exc) if str(exc).startswith("--vehicle") else f"--vehicle: {exc}") from None
+
+    @property
+    def limits(self) -> TrajectoryLimits:
+        return self.profile.limits
+
+    def wind(self) -> WindParams | None:
+        """The flight's wind (seeded by --seed), None when calm."""
+        if self.wind_mps == 0:
+            return None
+        return WindParams(mean_speed_mps=self.wind_mps, direction_deg=self.wind_from_deg, seed=self.seed)
+
+    def noise(self) -> SensorNoise | None:
+        """The controller's sensor noise (seeded by --seed), None for none."""
+        return SensorNoise.rtk(seed=self.seed + 1) if self.sensor_noise == "rtk" else None
 
     def _check_options(self) -> None:
         if self.strategy not in STRATEGY_NAMES:
@@ -68,6 +100,13 @@ class MissionConfig:
             raise ValueError(f"--compute-time: expected 'measured' or seconds >= 0, got {self.compute_time_s!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
             raise ValueError(f"--seed: expected an integer 0 .. {MAX_SEED}, got {self.seed!r}")
+        if not (isinstance(self.wind_mps, (int, float)) and math.isfinite(self.wind_mps) and 0 <= self.wind_mps <= MAX_WIND_MPS):
+            raise ValueError(f"--wind: expected a mean wind of 0 .. {MAX_WIND_MPS:g} m/s, got {self.wind_mps!r}")
+        if not (isinstance(self.wind_from_deg, (int, float)) and math.isfinite(self.wind_from_deg)):
+            raise ValueError(f"--wind: expected a direction in degrees, got {self.wind_from_deg!r}")
+        if self.sensor_noise not in SENSOR_NOISE:
+            raise ValueError(f"--sensor-noise: expected one of {', '.join(SENSOR_NOISE)}, got {self.sensor_noise!r}")
+        self.profile  # noqa: B018 - loads and checks the vehicle profile now
 
     def _check_levels(self) -> None:
         """--gsd-levels and --gsd, in the options' own words (the planner's messages name its arguments)."""
