@@ -18,16 +18,22 @@ from sim.core.pose import Pose
 from sim.core.resources import reference_fields_dir
 from sim.flight.vehicle import DEFAULT_URDF_PATH
 from sim.world.ground import (
+    BLEND_STEPS,
     TextureCache,
+    TextureVariant,
+    egl_mip_blend,
     level_shape,
     lod_level,
     make_level_image,
+    make_nearest_texture,
     max_level,
+    nearest_variant,
     padded_tile_pixels,
     padded_width,
     texture_layout,
     tile_grid,
 )
+from sim.world.procedural import generate_field
 from sim.world.render import to_cv2_inverse_map, world_to_image
 from sim.world.world import World
 
@@ -338,7 +344,7 @@ def test_lod_render_matches_area_average(renderer, cache):
         err_lod = [_error_vs_area_reference(w, field, 0.03, yaw) for yaw in (0.0, 0.5)]
     with make_world(field, renderer, cache, lod=False) as w:
         err_full = [_error_vs_area_reference(w, field, 0.03, yaw) for yaw in (0.0, 0.5)]
-    if renderer == "tiny":  # measured: ~7 vs ~63 grey levels
+    if renderer == "tiny":  # measured: ~5.4 (EGL's filter; ~7 with the plain levels) vs ~63 grey levels
         assert max(err_lod) < 0.25 * min(err_full), (err_lod, err_full)
     else:  # EGL mipmaps in hardware; LOD must not make it worse than that by much (~5.8 vs ~5.5)
         assert max(err_lod) < 1.25 * max(err_full) and max(err_lod) < 10, (err_lod, err_full)
@@ -372,3 +378,153 @@ def test_real_field_renders_plausibly(cache):
     with World(field, "tiny", cache) as w:
         err = _error_vs_area_reference(w, field, 0.01, 0.3)
     assert err < 12, err
+
+
+# ---------------------------------------------------------------- TinyRenderer reproduces EGL's filtering
+
+
+def test_egl_mip_blend_rule():
+    """llvmpipe's trilinear weight (measured 0.107, 0.222, 0.281, 0.467 at ratio 1.1, 1.2, 1.25, 1.4)."""
+    assert egl_mip_blend(0.5) == 0.0 and egl_mip_blend(1.0) == 0.0  # magnified: bilinear only
+    assert egl_mip_blend(1.1) == pytest.approx(0.105)
+    assert egl_mip_blend(1.2) == pytest.approx(0.22)
+    assert egl_mip_blend(1.25) == pytest.approx(0.28125)
+    assert egl_mip_blend(math.sqrt(2.0)) == pytest.approx(0.5)
+    assert egl_mip_blend(2.0) == pytest.approx(1.0) and egl_mip_blend(10.0) == 1.0
+    ratios = np.linspace(1.0, 2.0, 50)
+    assert (np.diff([egl_mip_blend(r) for r in ratios]) > 0).all()
+    with pytest.raises(ValueError, match="ratio"):
+        egl_mip_blend(0.0)
+
+
+def test_nearest_variant_rule():
+    assert nearest_variant(0.01, 0.005, 10) == TextureVariant(1, 2, 0)  # never finer than the field's texels
+    assert nearest_variant(0.02, 0.005, 10) == TextureVariant(2, 4, 0)
+    assert nearest_variant(0.03, 0.005, 10) == TextureVariant(3, 4, 0)  # magnified 0.75: no blend
+    assert nearest_variant(0.024, 0.005, 10) == TextureVariant(2, 4, 4)  # ratio 1.2: 0.22 * 16 = 3.52
+    assert nearest_variant(0.01, 0.01, 10) == TextureVariant(0, 1, 0)  # camera at the field's GSD: plain level 0
+    assert nearest_variant(10.0, 0.005, 3) == TextureVariant(3, 4, 0)  # clamped to the top level: no next level
+    assert nearest_variant(0.02 * 1.004, 0.005, 10).plain is False
+    # a loaded neighbour within one step is reused, so that altitude scatter does not alternate textures
+    assert nearest_variant(0.024, 0.005, 10, [TextureVariant(2, 4, 3)]) == TextureVariant(2, 4, 3)
+    assert nearest_variant(0.024, 0.005, 10, [TextureVariant(2, 4, 2), TextureVariant(1, 2, 4)]) == TextureVariant(2, 4, 4)
+
+
+def test_nearest_textures_are_bilinear_upsamplings_and_cached(tmp_path):
+    rng = np.random.default_rng(2)
+    rgb = rng.integers(0, 256, (100, 150, 3), dtype=np.uint8)
+    a = make_level_image(rgb, 1)
+    b = make_level_image(rgb, 2)
+    up = make_nearest_texture(a, None, TextureVariant(1, 4, 0))
+    assert up.shape == (4 * a.shape[0], 4 * a.shape[1], 3)
+    assert (up == cv2.resize(a, (4 * a.shape[1], 4 * a.shape[0]), interpolation=cv2.INTER_LINEAR)).all()
+    blended = make_nearest_texture(a, b, TextureVariant(1, 2, 4)).astype(float)
+    size = (2 * a.shape[1], 2 * a.shape[0])
+    expect = 0.75 * cv2.resize(a, size, interpolation=cv2.INTER_LINEAR) + 0.25 * cv2.resize(b, size, interpolation=cv2.INTER_LINEAR)
+    assert np.abs(blended - expect).max() <= 1.0
+    with pytest.raises(ValueError, match="next level"):
+        make_nearest_texture(a, None, TextureVariant(1, 2, 4))
+    field = Field("r", rgb, np.zeros((100, 150), np.uint8), 0.01)
+    tc = TextureCache(field, tmp_path, max_tile_px=64)
+    tile = tile_grid(150, 100, 64)[4]
+    assert tc.variant_path(tile, TextureVariant(1)) == tc.path(tile, 1)
+    path = tc.variant_path(tile, TextureVariant(1, 2, 3))
+    got = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+    lvl = [cv2.cvtColor(cv2.imread(str(tc.path(tile, k))), cv2.COLOR_BGR2RGB) for k in (1, 2)]
+    assert (got == make_nearest_texture(lvl[0], lvl[1], TextureVariant(1, 2, 3))).all()
+    assert f"of{BLEND_STEPS}" in path.name
+
+
+def test_only_tiny_binds_nearest_textures(cache):
+    field = coded_field(40, 60)
+    with World(field, "tiny", cache) as w:
+        assert w.ground.nearest_sampling and w.render_id == "tiny:egl-filter-1"
+    with World(field, "tiny", cache, match_egl=False) as w:
+        assert not w.ground.nearest_sampling and w.render_id == "tiny"
+    with World(field, "tiny", cache, lod=False) as w:
+        assert w.render_id == "tiny:full-resolution"  # no LOD: the renderer's own sampling of the full texture
+    with make_world(field, "egl", cache) as w:
+        assert not w.ground.nearest_sampling and w.render_id == "egl"
+
+
+@pytest.fixture(scope="module")
+def beet_field() -> Field:
+    """A small procedural sugar-beet field: 8 m x 6 m at 5 mm/px, one tile."""
+    return generate_field(5, width_m=8.0, height_m=6.0, config="classic")
+
+
+PARITY_POSES = [(3.1, 2.9, 0.4), (4.6, 3.2, -2.2), (4.0, 2.6, 1.3)]
+
+
+def _bilinear_level_image(field: Field, cap, camera: CameraModel, level: int, next_weight: float = 0.0) -> np.ndarray:
+    """What EGL renders, computed with cv2: the tile's padded level image sampled bilinearly (and
+    blended with the next level's by next_weight).  The field fits one tile."""
+    tile = tile_grid(field.width_px, field.height_px)[0]
+    lay = texture_layout(tile)
+    padded = padded_tile_pixels(field.rgb, tile, lay)
+    out = np.zeros((camera.image_height_px, camera.image_width_px, 3))
+    for lvl, weight in ((level, 1.0 - next_weight), (level + 1, next_weight)):
+        if weight == 0:
+            continue
+        img = make_level_image(padded, lvl)
+        to_level = np.array([[img.shape[1] / lay.width, 0, 0], [0, img.shape[0] / lay.height, 0], [0, 0, 1.0]])
+        to_padded = np.array([[1.0, 0, lay.left - tile.c0], [0, 1.0, lay.top - tile.r0], [0, 0, 1.0]])
+        out += weight * cv2.warpAffine(img, to_cv2_inverse_map(to_level @ to_padded @ cap.image_to_field),
+                                       (camera.image_width_px, camera.image_height_px),
+                                       flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    return out
+
+
+def _mad(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    return float(np.abs(a.astype(float) - b.astype(float))[mask].mean())
+
+
+@pytest.mark.parametrize("gsd, bound", [(0.01, 2.2), (0.03, 1.0)])
+def test_tiny_reproduces_egl_filter(gsd, bound, cache, beet_field):
+    """TinyRenderer's image is EGL's bilinear filtering of the LOD level to 1-2 grey levels per pixel
+    (measured 1.6-1.7 at 1 cm/px, where the nearest texture is capped at the field's own texels, and
+    0.7 at 3 cm/px); binding the plain level, as before, differed by 3.1-3.7 (and the network lost
+    0.01-0.08 image mIoU to EGL)."""
+    field = beet_field
+    level = lod_level(gsd, field.gsd_m, 12)
+    with World(field, "tiny", cache) as tiny, World(field, "tiny", cache, match_egl=False) as plain:
+        for x, y, yaw in PARITY_POSES:
+            pose = Pose(x, y, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            cap = tiny.capture(SMALL_CAM, pose)
+            mask = cap.labels != 255
+            emulated = _bilinear_level_image(field, cap, SMALL_CAM, level)
+            new, old = _mad(cap.rgb, emulated, mask), _mad(plain.capture(SMALL_CAM, pose).rgb, emulated, mask)
+            assert new < bound and new < 0.5 * old, (gsd, yaw, new, old)
+
+
+@pytest.mark.parametrize("gsd, bound", [(0.01, 2.2), (0.03, 1.0)])
+def test_tiny_matches_egl(gsd, bound, cache, beet_field):
+    """The same poses with both renderers: EGL is the bilinear filter of the level, and TinyRenderer's
+    image is within `bound` grey levels of EGL's (measured 1.6-1.7 and 0.7; before the fix 3.4-3.7 and 3.1-3.2)."""
+    field = beet_field
+    level = lod_level(gsd, field.gsd_m, 12)
+    with make_world(field, "egl", cache) as egl, World(field, "tiny", cache) as tiny:
+        for x, y, yaw in PARITY_POSES:
+            pose = Pose(x, y, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            e, t = egl.capture(SMALL_CAM, pose), tiny.capture(SMALL_CAM, pose)
+            mask = e.labels != 255
+            assert _mad(e.rgb, _bilinear_level_image(field, e, SMALL_CAM, level), mask) < 0.5  # EGL is that filter
+            assert _mad(t.rgb, e.rgb, mask) < bound, (gsd, yaw)
+
+
+def test_trilinear_weight_matches_egl(cache, beet_field):
+    """At 2.4 cm/px over 5 mm texels EGL minifies level 2 (ratio 1.2) and blends towards its next mip
+    level by egl_mip_blend; TinyRenderer's texture carries the same blend."""
+    field = beet_field
+    gsd = 0.024
+    ratio = gsd / (field.gsd_m * 4)
+    with make_world(field, "egl", cache) as egl, World(field, "tiny", cache) as tiny:
+        for x, y, yaw in PARITY_POSES[:2]:
+            pose = Pose(x, y, SMALL_CAM.altitude_for_gsd(gsd), yaw)
+            e, t = egl.capture(SMALL_CAM, pose), tiny.capture(SMALL_CAM, pose)
+            mask = e.labels != 255
+            tri = _mad(e.rgb, _bilinear_level_image(field, e, SMALL_CAM, 2, egl_mip_blend(ratio)), mask)
+            bil = _mad(e.rgb, _bilinear_level_image(field, e, SMALL_CAM, 2), mask)
+            assert tri < 0.6 and tri < 0.6 * bil, (tri, bil)
+            assert _mad(t.rgb, e.rgb, mask) < 1.2
+            assert {tl.bound.blend_q for tl in tiny.ground.tiles} == {round(egl_mip_blend(ratio) * BLEND_STEPS)}

@@ -100,7 +100,7 @@ def initialisation_data(
     camera = levels.camera
     plan = coverage_plan(camera, field.data_mask, levels.h_max, margin_m=CAPTURE_TOLERANCE_M)
     world = World(field, renderer=renderer, cache_dir=cache_dir)
-    key = cache_key(field, weights_id, camera, levels, world.renderer)
+    key = cache_key(field, weights_id, camera, levels, world.render_id)
     cache_file = core_cache_dir(cache_dir) / "init" / f"{field.name}-{key}.json"
     with world:
         if cache_file.is_file():

@@ -16,6 +16,17 @@ own mipmaps give about the same error against an area-averaged reference (measur
 grey levels at 3 cm/px over a 0.5 cm/px noise field), while LOD avoids loading full-resolution
 textures (memory, load time) and is better at power-of-two ratios.
 
+Why the nearest-sampling textures (TinyRenderer only): EGL (Mesa llvmpipe) filters the bound level
+bilinearly, and trilinearly towards its own next mip level when the camera's pixel is larger than
+the level's texel; TinyRenderer takes the one texel under each pixel centre.  Bound the same level,
+TinyRenderer's images differed from EGL's by 3-6 grey levels per pixel (mean absolute difference)
+at every GSD, enough to cost the network 0.01-0.08 image mIoU (python -m sim.bench.parity).  For a nearest-sampling renderer
+the ground therefore binds, instead of level L, that level's bilinear interpolation (blended with
+level L+1 by EGL's trilinear weight, see egl_mip_blend) resampled to texels up to NEAREST_UPSAMPLE
+times finer: taking the nearest of those fine texels is EGL's filter evaluated at most 1/8 texel
+from the pixel centre (measured about 1 grey level from EGL).  A nearest texture is never finer
+than the field's own texels, so it holds at most as many texels as the full-resolution tile.
+
 Texture orientation (measured for both renderers): UV (0, 0) is the texture image's bottom-left,
 so with the tile's south-west corner at the bottom-left of its UV rectangle the image's top row
 lands on the north edge, i.e. field row 0 at y = height_m.
@@ -23,6 +34,7 @@ lands on the north edge, i.e. field row 0 at y = height_m.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -197,6 +209,79 @@ def lod_level(camera_gsd_m: float, field_gsd_m: float, top_level: int) -> int:
     return min(max(level, 0), top_level)
 
 
+NEAREST_UPSAMPLE = 4  # nearest-sampling textures: texels up to this many times finer than level L's
+BLEND_STEPS = 16  # trilinear weights of nearest-sampling textures are rounded to 1/BLEND_STEPS
+
+
+def egl_mip_blend(ratio: float) -> float:
+    """Weight of the next coarser mip level in the EGL renderer's trilinear filter, for a camera
+    pixel `ratio` times the bound level's texel (0 when the texture is magnified, ratio <= 1).
+
+    OpenGL's weight is frac(log2(ratio)); Mesa llvmpipe computes log2 of ratio**2 piecewise
+    linearly (exponent + mantissa - 1) and halves it.  Measured on llvmpipe (least-squares fit of
+    its renders to the two bilinear levels, independent of yaw): ratio 1.1, 1.2, 1.25, 1.4 give
+    0.107, 0.222, 0.281, 0.467; this formula 0.105, 0.220, 0.281, 0.480 (exact log2: 0.14-0.49).
+    """
+    if not (ratio > 0) or not math.isfinite(ratio):
+        raise ValueError(f"egl_mip_blend: ratio must be a finite number > 0, got {ratio!r}")
+    r2 = ratio * ratio
+    if r2 <= 1.0:
+        return 0.0
+    mantissa, exponent = math.frexp(r2)  # r2 = mantissa * 2**exponent, mantissa in [0.5, 1)
+    return min(1.0, 0.5 * ((exponent - 1) + (2.0 * mantissa - 1.0)))
+
+
+@dataclass(frozen=True)
+class TextureVariant:
+    """What a tile binds: LOD `level`, upsampled by `upsample` (bilinear), blended with level + 1
+    by blend_q / BLEND_STEPS.  (level, 1, 0) is the plain level image."""
+
+    level: int
+    upsample: int = 1
+    blend_q: int = 0
+
+    @property
+    def plain(self) -> bool:
+        return self.upsample == 1 and self.blend_q == 0
+
+
+def nearest_variant(
+    camera_gsd_m: float, field_gsd_m: float, top_level: int, loaded: Iterable[TextureVariant] = ()
+) -> TextureVariant:
+    """The texture that makes a nearest-sampling renderer reproduce EGL's filtering of the LOD level
+    lod_level() picks: its bilinear interpolation NEAREST_UPSAMPLE times finer (never finer than
+    the field's own texels), blended towards the next level by EGL's trilinear weight.
+
+    The weight is rounded to 1/BLEND_STEPS, except that a variant in `loaded` (of the same level)
+    within one step is reused: flown altitudes scatter by centimetres, and a weight next to a
+    rounding boundary would otherwise alternate between two textures (each a load and memory).
+    """
+    level = lod_level(camera_gsd_m, field_gsd_m, top_level)
+    upsample = min(NEAREST_UPSAMPLE, 2**level)
+    blend = egl_mip_blend(camera_gsd_m / (field_gsd_m * 2**level)) if level < top_level else 0.0
+    exact = blend * BLEND_STEPS
+    near = [v for v in loaded if (v.level, v.upsample) == (level, upsample) and abs(v.blend_q - exact) < 1.0]
+    if near:
+        return min(near, key=lambda v: (abs(v.blend_q - exact), v.blend_q))
+    return TextureVariant(level, upsample, round(exact))
+
+
+def make_nearest_texture(level_image: np.ndarray, next_level_image: np.ndarray | None, variant: TextureVariant) -> np.ndarray:
+    """Texture of a non-plain variant: level_image's bilinear interpolation at `upsample` times its
+    texels, blended with next_level_image's (the same padded tile at level + 1) by the variant's
+    weight.  Both resizes span the whole padded tile, so the tile's UV rectangle stays exact."""
+    h, w = level_image.shape[:2]
+    size = (w * variant.upsample, h * variant.upsample)
+    out = level_image if variant.upsample == 1 else cv2.resize(level_image, size, interpolation=cv2.INTER_LINEAR)
+    if variant.blend_q:
+        if next_level_image is None:
+            raise ValueError(f"variant {variant} needs the next level's image")
+        f = variant.blend_q / BLEND_STEPS
+        nxt = cv2.resize(next_level_image, size, interpolation=cv2.INTER_LINEAR)
+        out = cv2.addWeighted(out, 1.0 - f, nxt, f, 0.0)
+    return np.ascontiguousarray(out)
+
+
 def overview_level(tile: TileSpec) -> int:
     """Level bound at load time (before any capture): longest side <= OVERVIEW_TEXTURE_PX."""
     longest = max(tile.width_px, tile.height_px)
@@ -257,21 +342,52 @@ class TextureCache:
             _write_atomic_bmp(path, make_level_image(padded, level))
         return path
 
+    def variant_path(self, tile: TileSpec, variant: TextureVariant) -> Path:
+        """File of `tile` as `variant` (the plain level file for a plain variant), built on first use
+        from the cached level files."""
+        if variant.plain:
+            return self.path(tile, variant.level)
+        path = self.dir / (
+            f"t{self.max_tile_px}p{TILE_PAD_PX}_r{tile.row}_c{tile.col}_L{variant.level}"
+            f"x{variant.upsample}b{variant.blend_q}of{BLEND_STEPS}.bmp"
+        )
+        if not path.exists():
+            level_image = _read_rgb(self.path(tile, variant.level))
+            nxt = _read_rgb(self.path(tile, variant.level + 1)) if variant.blend_q else None
+            _write_atomic_bmp(path, make_nearest_texture(level_image, nxt, variant))
+        return path
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise OSError(f"could not read texture {path}")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
 
 @dataclass
 class GroundTile:
-    """A tile's body in the client, its loaded textures per level and the level bound now."""
+    """A tile's body in the client, its loaded textures per variant and the variant bound now."""
 
     spec: TileSpec
     body_id: int
     rect: tuple[float, float, float, float]
     top_level: int
-    textures: dict[int, int]
-    bound_level: int = -1
+    textures: dict[TextureVariant, int]
+    bound: TextureVariant | None = None
+
+    @property
+    def bound_level(self) -> int:
+        """LOD level of the bound texture (-1 before the first bind)."""
+        return -1 if self.bound is None else self.bound.level
 
 
 class Ground:
-    """The field as textured static bodies in a PyBullet client, with per-tile LOD binding."""
+    """The field as textured static bodies in a PyBullet client, with per-tile LOD binding.
+
+    nearest_sampling: the renderer samples textures nearest-neighbour (TinyRenderer); with LOD on,
+    bind the textures that reproduce EGL's filtering (see nearest_variant).
+    """
 
     def __init__(
         self,
@@ -280,12 +396,15 @@ class Ground:
         cache_dir: Path | None = None,
         max_tile_px: int = MAX_TILE_PX,
         lod: bool = True,
+        nearest_sampling: bool = False,
     ) -> None:
         self.client = client
         self.field = field
         self.lod = lod
+        self.nearest_sampling = bool(nearest_sampling)
         self.cache = TextureCache(field, cache_dir, max_tile_px)
-        self.binds = 0  # texture (re)binds so far; only level changes cost one
+        self.binds = 0  # texture (re)binds so far; only texture changes cost one
+        self._loaded: set[TextureVariant] = set()  # variants loaded on any tile
         self.tiles: list[GroundTile] = []
         for spec in tile_grid(field.width_px, field.height_px, max_tile_px):
             rect = spec.world_rect(field.height_px, field.gsd_m)
@@ -305,30 +424,38 @@ class Ground:
             body = p.createMultiBody(0.0, col, vis, [rect[0], rect[1], 0.0], physicsClientId=client)
             tile = GroundTile(spec, body, rect, max_level(spec.width_px, spec.height_px), {})
             self.tiles.append(tile)
-            self._bind(tile, overview_level(spec) if lod else 0)
+            self._bind(tile, TextureVariant(overview_level(spec) if lod else 0))
 
     @property
     def body_ids(self) -> list[int]:
         return [t.body_id for t in self.tiles]
 
-    def _bind(self, tile: GroundTile, level: int) -> None:
-        if tile.bound_level == level:
+    def variant_for(self, tile: GroundTile, camera_gsd_m: float) -> TextureVariant:
+        """The texture `tile` binds for a camera of camera_gsd_m."""
+        if self.nearest_sampling:
+            return nearest_variant(camera_gsd_m, self.field.gsd_m, tile.top_level, self._loaded)
+        return TextureVariant(lod_level(camera_gsd_m, self.field.gsd_m, tile.top_level))
+
+    def _bind(self, tile: GroundTile, variant: TextureVariant) -> None:
+        if tile.bound == variant:
             return
-        tex = tile.textures.get(level)
+        tex = tile.textures.get(variant)
         if tex is None:
-            path = self.cache.path(tile.spec, level)
+            path = self.cache.variant_path(tile.spec, variant)
             tex = p.loadTexture(str(path), physicsClientId=self.client)
             if tex < 0:
                 raise RuntimeError(f"PyBullet could not load the ground texture {path}")
-            tile.textures[level] = tex
+            tile.textures[variant] = tex
+            self._loaded.add(variant)
         p.changeVisualShape(tile.body_id, -1, textureUniqueId=tex, physicsClientId=self.client)
-        tile.bound_level = level
+        tile.bound = variant
         self.binds += 1
 
     def bind_for_view(self, camera_gsd_m: float, footprint_xy: np.ndarray | None = None) -> int:
-        """Bind, on the tiles the footprint touches (all if None), the level matching camera_gsd_m.
+        """Bind, on the tiles the footprint touches (all if None), the texture matching camera_gsd_m
+        (see variant_for).
 
-        Returns how many tiles changed level.  No-op when LOD is off.
+        Returns how many tiles changed texture.  No-op when LOD is off.
         """
         if not self.lod:
             return 0
@@ -341,5 +468,5 @@ class Ground:
                 x0, y0, x1, y1 = tile.rect
                 if hi[0] < x0 or lo[0] > x1 or hi[1] < y0 or lo[1] > y1:
                     continue
-            self._bind(tile, lod_level(camera_gsd_m, self.field.gsd_m, tile.top_level))
+            self._bind(tile, self.variant_for(tile, camera_gsd_m))
         return self.binds - before

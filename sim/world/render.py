@@ -7,6 +7,9 @@ Two renderers:
   mipmaps (hence the LOD textures in sim.world.ground), and it samples each pixel at its corner
   (u - 0.5, v + 0.5) instead of its centre; measured on a coordinate-coded texture, this
   is corrected exactly by shifting the projection's principal point by (-0.5, +0.5) px.
+  So that it renders what EGL renders (same network output), the ground binds for it textures
+  that carry EGL's bilinear/trilinear filtering of the LOD level at 2-4x finer texels
+  (sim.world.ground.nearest_variant; measured with sim.bench.parity).
 
 Lighting is set so that a flat textured ground renders exactly its texture colour: ambient 1,
 diffuse 0, specular 0, no shadows (checked numerically in tests/test_render.py).

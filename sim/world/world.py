@@ -19,6 +19,9 @@ class World:
 
     renderer: "auto" (EGL if it loads, else TinyRenderer with a warning), "egl" or "tiny".
     lod: bind per-capture LOD textures (None = on for both renderers; see sim.world.ground).
+    match_egl: with TinyRenderer and LOD on, bind the nearest-sampling textures that reproduce
+      EGL's bilinear/trilinear filtering (None = on; False binds the plain LOD levels, the
+      behaviour before, kept for measuring; see sim.world.ground and sim.bench.parity).
     """
 
     def __init__(
@@ -29,6 +32,7 @@ class World:
         *,
         lod: bool | None = None,
         max_tile_px: int = MAX_TILE_PX,
+        match_egl: bool | None = None,
     ) -> None:
         if not isinstance(field, Field):
             raise ValueError(f"World needs a sim.core.field.Field, got {type(field).__name__}")
@@ -39,12 +43,23 @@ class World:
         self._plugin: int | None = None
         try:
             self.renderer, self._plugin = load_renderer(self.client, renderer)
+            lod_on = True if lod is None else bool(lod)
             self.ground = Ground(
-                self.client, field, cache_dir, max_tile_px=max_tile_px, lod=True if lod is None else bool(lod)
+                self.client, field, cache_dir, max_tile_px=max_tile_px, lod=lod_on,
+                nearest_sampling=lod_on and self.renderer == "tiny" and (True if match_egl is None else bool(match_egl)),
             )
         except BaseException:
             self.close()
             raise
+
+    @property
+    def render_id(self) -> str:
+        """What the images depend on besides field, camera and pose: the renderer and its texture
+        method.  Caches of rendered results should key on this rather than on `renderer` (the
+        offline initialisation's cache keys on `renderer`, so entries for "tiny" written before the
+        EGL-matching textures still read as valid)."""
+        rid = self.renderer if self.ground.lod else f"{self.renderer}:full-resolution"
+        return f"{rid}:egl-filter-1" if self.ground.nearest_sampling else rid
 
     @property
     def connected(self) -> bool:
