@@ -41,6 +41,7 @@ def bench_mission(args: tuple[str, ...] = SHORT, prefix: str = "mission") -> dic
         fly(args, Path(tmp) / "warm")
         wall, rss_mb, res = fly(args, Path(tmp) / "timed")
     images = max(1, res["images"])
+    stages = res.get("wall_per_stage_s", {})
     flown = res["time_s"]["total"]
     return {
         f"{prefix}_rtf": flown / wall,
@@ -48,7 +49,9 @@ def bench_mission(args: tuple[str, ...] = SHORT, prefix: str = "mission") -> dic
         f"{prefix}_flown_s": flown,
         f"{prefix}_images": res["images"],
         "first_waypoint_s": res.get("first_waypoint_s"),
-        f"{prefix}_ms_per_image": {k: round(1000.0 * v / images, 2) for k, v in res.get("wall_per_stage_s", {}).items()},
-        f"{prefix}_loop_s": sum(res.get("wall_per_stage_s", {}).values()),
+        f"{prefix}_ms_per_image": {k: round(1000.0 * v / images, 2) for k, v in stages.items() if not k.startswith("start-up")},
+        f"{prefix}_loop_s": sum(v for k, v in stages.items() if not k.startswith("start-up")),
+        f"{prefix}_start_up_s": {k.split(": ", 1)[1]: round(v, 3) for k, v in stages.items() if k.startswith("start-up")},
+        f"{prefix}_mission_wall_s": res.get("wall_s"),
         f"{prefix}_peak_rss_mb": round(rss_mb, 1),
     }

@@ -124,25 +124,31 @@ class Mission:
     def _prepare(self, observer: MissionObserver | None) -> _Rig:
         """Load the fields, initialise the strategy, build the route, the map, the world and the flight."""
         cfg = self.config
-        field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
-        self._check_resolvable(field, "--field")
-        cfg.check_field(field, "--field", self.plan_altitude)
-        cfg.check_eval_region(field)
-        init_field = self._init_field()
+        clock = StageClock()  # the start-up's parts, reported beside the loop's stages
+        with clock("start-up: fields"):
+            field = resolve_field(cfg.field_spec, cache_dir=cfg.cache_dir)
+            self._check_resolvable(field, "--field")
+            cfg.check_field(field, "--field", self.plan_altitude)
+            cfg.check_eval_region(field)
+            init_field = self._init_field()
         self.stage = "while loading the network"
-        segmenter = Segmenter(self._weights_for(field, init_field))
+        with clock("start-up: network"):
+            segmenter = Segmenter(self._weights_for(field, init_field))
         self.stage = "during the offline initialisation"
-        strategy, init_info = build_strategy(cfg, self.levels, init_field, segmenter, self.log)
+        with clock("start-up: initialisation"):
+            strategy, init_info = build_strategy(cfg, self.levels, init_field, segmenter, self.log)
         self.stage = "while building the world"
-        coverage = coverage_plan(cfg.camera, field.data_mask, self.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
-        route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask)
-        field_map = FieldMap.for_field(field, cfg.map_cell_m)
-        world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
-        first = coverage[0]
-        home = (min(max(first.x, 0.0), field.width_m), min(max(first.y, 0.0), field.height_m))
-        flight = FlightSim(client=world.client, params=cfg.profile.params, limits=cfg.limits, home=home,
-                           telemetry_rate_hz=cfg.telemetry_rate_hz, wind=cfg.wind(), sensor_noise=cfg.noise())
-        segmenter.warmup(cfg.camera.image_height_px, cfg.camera.image_width_px)  # tracing is not charged to the mission
+        with clock("start-up: world"):
+            coverage = coverage_plan(cfg.camera, field.data_mask, self.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
+            route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask)
+            field_map = FieldMap.for_field(field, cfg.map_cell_m)
+            world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
+            first = coverage[0]
+            home = (min(max(first.x, 0.0), field.width_m), min(max(first.y, 0.0), field.height_m))
+            flight = FlightSim(client=world.client, params=cfg.profile.params, limits=cfg.limits, home=home,
+                               telemetry_rate_hz=cfg.telemetry_rate_hz, wind=cfg.wind(), sensor_noise=cfg.noise())
+        with clock("start-up: warm-up"):
+            segmenter.warmup(cfg.camera.image_height_px, cfg.camera.image_width_px)  # tracing is not charged to the mission
         if observer is not None:
             flight.sample_hook = observer.on_flight_sample
             observer.on_start(world.client, field, field_map, f"{cfg.strategy} on {field.name}")
@@ -150,7 +156,7 @@ class Mission:
             self.progress(0, len(route))
         self.stage = FLIGHT_STAGE
         self.log(f"flying {len(coverage)} waypoints at {self.plan_altitude:.2f} m over {field.name} ({cfg.strategy})")
-        return _Rig(field, world, flight, segmenter, strategy, init_info, route, field_map, self.plan_altitude)
+        return _Rig(field, world, flight, segmenter, strategy, init_info, route, field_map, self.plan_altitude, clock=clock)
 
     def _init_field(self) -> Field | None:
         """The labelled init field (checked before anything expensive is loaded); None for lawnmower."""
