@@ -137,6 +137,30 @@ def _path_length(points: list[tuple[float, float, float]]) -> float:
     return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
 
 
+def descent_candidates(
+    camera: CameraModel,
+    parent: Pose,
+    altitude_m: float,
+    within: Rect | None = None,
+    data: DataMask | None = None,
+) -> list[tuple[str, list[Pose]]]:
+    """The sub-lawnmowers over `parent`'s footprint that descent_plan chooses among: one per start
+    corner, in the order nw, ne, sw, se (clipped to `within`, without no-data stops, as there)."""
+    if not (altitude_m < parent.z):
+        raise ValueError(f"descent altitude {altitude_m!r} m must be below the parent waypoint's {parent.z!r} m")
+    rect = footprint_rect(camera, parent)
+    if within is not None:
+        clipped = rect.intersection(within)
+        if clipped is None:
+            raise ValueError(f"descent_plan: the footprint {rect} of the parent does not overlap {within}")
+        rect = clipped
+    out = []
+    for corner in _CORNERS:
+        sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
+        out.append((corner, sub if data is None else [w for w in sub if data.any(footprint_rect(camera, w))]))
+    return out
+
+
 def descent_plan(
     camera: CameraModel,
     parent: Pose,
@@ -156,25 +180,12 @@ def descent_plan(
     one whose sub-plan gives the shortest straight-line path parent -> sub-plan -> next_waypoint
     (ties keep the order nw, ne, sw, se), so the UAV leaves the region near where it goes next.
     """
-    if not (altitude_m < parent.z):
-        raise ValueError(f"descent altitude {altitude_m!r} m must be below the parent waypoint's {parent.z!r} m")
-    rect = footprint_rect(camera, parent)
-    if within is not None:
-        clipped = rect.intersection(within)
-        if clipped is None:
-            raise ValueError(f"descent_plan: the footprint {rect} of the parent does not overlap {within}")
-        rect = clipped
-
-    def sub_plan(corner: str) -> list[Pose]:
-        sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
-        return sub if data is None else [w for w in sub if data.any(footprint_rect(camera, w))]
-
+    candidates = descent_candidates(camera, parent, altitude_m, within, data)
     if next_waypoint is None:
-        return sub_plan("nw")
+        return candidates[0][1]
     best: list[Pose] | None = None
     best_len = math.inf
-    for corner in _CORNERS:
-        sub = sub_plan(corner)
+    for _, sub in candidates:
         pts = [(parent.x, parent.y, parent.z)] + [(w.x, w.y, w.z) for w in sub]
         pts.append((next_waypoint.x, next_waypoint.y, next_waypoint.z))
         length = _path_length(pts)

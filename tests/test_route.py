@@ -92,3 +92,19 @@ def test_descent_time_is_positive_and_largest_for_the_finest_level():
 def test_lawnmower_time_is_its_legs_plus_compute():
     plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)
     assert plan_time_s(plan, leg_s, 0.5) == pytest.approx(path_time_s(plan, leg_s) + 0.5 * len(plan))
+
+
+def test_descent_stops_carry_their_descent():
+    plan = field_lawnmower(CAM, 40.0, 30.0, H_MAX)
+    route = Route(plan, CAM)
+    first = next(iter(route))
+    assert first.descent is None and route.pending_descents == []
+    descent = route.descend(first, CAM.altitude_for_gsd(0.02), parent_image=0, sigma_hmax=0.3)
+    assert route.pending_descents == [descent] and not route.chain
+    for stop in route:
+        if stop.kind == COVERAGE:
+            assert stop.descent is None
+            break
+        assert stop.descent is descent
+        route.observe(stop, None)
+    assert route.pending_descents == [] and descent.complete
