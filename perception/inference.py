@@ -98,10 +98,13 @@ class _Core(nn.Module):
 
 
 class _Labeller(nn.Module):
-    """uint8 images in, uint8 labels out, in one graph (what gets traced): the normalisation,
-    padding, precision cast and argmax run inside it instead of as separate eager calls.
+    """uint8 images in, uint8 labels and confidences out, in one graph (what gets traced): the
+    normalisation, padding, precision cast, argmax and softmax run inside it instead of as separate
+    eager calls.
 
     The same operations in the same precisions as logits() + argmax, so the labels are the same.
+    The confidence is the softmax margin between the best and the second-best class, 0..255 for
+    0..1: how sure the network is of each pixel (the planner's uncertainty).
     """
 
     def __init__(self, core: _Core, mean: Sequence[float], std: Sequence[float], dtype: torch.dtype,
@@ -113,7 +116,7 @@ class _Labeller(nn.Module):
         self.dtype = dtype
         self.pad = (pad_h, pad_w)
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:  # N x H x W x 3 uint8
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # N x H x W x 3 uint8
         h, w = images.shape[1], images.shape[2]
         x = images.permute(0, 3, 1, 2).float().div(255.0)
         x = ((x - self.mean) / self.std).contiguous(memory_format=torch.channels_last)
@@ -121,8 +124,11 @@ class _Labeller(nn.Module):
         if pad_h or pad_w:
             mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
-        out = self.core(x.to(self.dtype))
-        return out[:, :, :h, :w].argmax(dim=1).to(torch.uint8)
+        out = self.core(x.to(self.dtype))[:, :, :h, :w]
+        labels = out.argmax(dim=1).to(torch.uint8)
+        top2 = out.float().softmax(dim=1).topk(2, dim=1).values
+        confidence = ((top2[:, 0] - top2[:, 1]) * 255.0).round().to(torch.uint8)
+        return labels, confidence
 
 
 def _check_image(img: Any, index: int) -> np.ndarray:
@@ -221,10 +227,20 @@ class Segmenter:
 
     def segment_array(self, images: np.ndarray) -> np.ndarray:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
+        return self.segment_with_confidence(images)[0]
+
+    def segment_with_confidence(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """N x H x W x 3 uint8 (or one H x W x 3 image) -> labels and confidences (uint8, the softmax
+        margin of the best class over the second, 0..255), of the same shape."""
+        single = images.ndim == 3
+        if single:
+            images = _check_image(images, 0)[None]
         self._set_threads()
         x = torch.from_numpy(np.ascontiguousarray(images))
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
-            return self._labeller_for(x)(x).numpy()
+            labels, confidence = self._labeller_for(x)(x)
+        labels, confidence = labels.numpy(), confidence.numpy()
+        return (labels[0], confidence[0]) if single else (labels, confidence)
 
     def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
         """Segment a batch.

@@ -14,22 +14,31 @@ import numpy as np
 from perception.field_map import FieldMap
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
 from sim.core.capture import Capture, pixels_inside
-from sim.core.classes import CLASSES_OF_INTEREST
+from sim.core.classes import CLASSES_OF_INTEREST, CROP, WEED
 from sim.core.field import Field
 from sim.core.geometry import Rect
+from sim.core.summary import RegionSummary
 
 
 @dataclass(frozen=True)
 class RegionObservation:
-    """Vegetation ratio of the predictions over a rectangle and, with ground truth, its confusion matrix."""
+    """What the predictions say about a rectangle (predicted class shares, the network's mean
+    uncertainty) and, with ground truth, its confusion matrix."""
 
     sigma: float
     pixels: int
     confusion: np.ndarray
+    crop: float = 0.0
+    weed: float = 0.0
+    uncertainty: float = 0.0
 
     @property
     def miou(self) -> float:
         return scores_from_confusion(self.confusion).miou
+
+    @property
+    def summary(self) -> RegionSummary:
+        return RegionSummary(crop=self.crop, weed=self.weed, uncertainty=self.uncertainty)
 
 
 def observe_region(
@@ -37,43 +46,55 @@ def observe_region(
     predictions: Sequence[np.ndarray],
     field: Field,
     rect: Rect,
+    confidences: Sequence[np.ndarray] | None = None,
     classes: Sequence[int] = CLASSES_OF_INTEREST,
     num_classes: int = 3,
 ) -> RegionObservation:
-    """Pool the images' pixels that fall inside `rect` and the field: sigma of the predictions, confusion vs truth.
+    """Pool the images' pixels that fall inside `rect` and the field: the predicted class shares
+    (sigma, crop, weed), the mean uncertainty when the network's confidences are given, and the
+    confusion against the truth.
 
     The inside mask is geometric (rect clipped to the field's extent), never taken from the
-    ground truth, so the same function serves the mission, where sigma must not see labels.
+    ground truth, so the same function serves the mission, where the shares must not see labels.
     """
     clipped = rect.intersection(field.rect)
     if clipped is None:
         raise ValueError(f"region {rect} lies outside the field {field.name!r}")
     if len(captures) != len(predictions) or not captures:
         raise ValueError(f"need one prediction per capture (got {len(captures)} captures, {len(predictions)} predictions)")
-    interest = 0
-    total = 0
+    counts = np.zeros(256, dtype=np.int64)
+    margin_sum = 0
     conf = np.zeros((num_classes, num_classes + 1), dtype=np.int64)
-    for cap, pred in zip(captures, predictions):
+    for i, (cap, pred) in enumerate(zip(captures, predictions)):
         inside = pixels_inside(cap, field, clipped)
         sel = pred[inside]
-        total += int(sel.size)
-        interest += int(np.isin(sel, classes).sum())
+        counts += np.bincount(sel, minlength=256)
+        if confidences is not None:
+            margin_sum += int(confidences[i][inside].sum(dtype=np.int64))
         conf += confusion_matrix(cap.labels[inside], sel, num_classes)
-    sigma = interest / total if total else 0.0
-    return RegionObservation(sigma=float(sigma), pixels=total, confusion=conf)
+    total = int(counts.sum())
+    if not total:
+        return RegionObservation(sigma=0.0, pixels=0, confusion=conf)
+    crop, weed = counts[CROP] / total, counts[WEED] / total
+    uncertainty = 1.0 - margin_sum / (255.0 * total) if confidences is not None else 0.0
+    return RegionObservation(sigma=float(counts[list(classes)].sum() / total), pixels=total, confusion=conf,
+                             crop=float(crop), weed=float(weed), uncertainty=float(uncertainty))
 
 
-def region_sigma(capture: Capture, prediction: np.ndarray, field: Field, rect: Rect,
-                 classes: Sequence[int] = CLASSES_OF_INTEREST) -> float:
-    """sigma of one image over `rect`: what observe_region gives, without the confusion matrix."""
+def region_summary(capture: Capture, prediction: np.ndarray, confidence: np.ndarray | None, field: Field,
+                   rect: Rect) -> RegionSummary:
+    """The summary of one image over `rect`: what observe_region gives, without the confusion matrix."""
     clipped = rect.intersection(field.rect)
     if clipped is None:
         raise ValueError(f"region {rect} lies outside the field {field.name!r}")
-    sel = prediction[pixels_inside(capture, field, clipped)]
+    inside = pixels_inside(capture, field, clipped)
+    sel = prediction[inside]
     if not sel.size:
-        return 0.0
+        return RegionSummary(0.0, 0.0, 0.0)
     counts = np.bincount(sel, minlength=256)
-    return float(counts[list(classes)].sum() / sel.size)
+    uncertainty = 1.0 - float(confidence[inside].mean()) / 255.0 if confidence is not None else 0.0
+    return RegionSummary(crop=float(counts[CROP] / sel.size), weed=float(counts[WEED] / sel.size),
+                         uncertainty=uncertainty)
 
 
 def map_scores_in(field_map: FieldMap, field: Field, rect: Rect) -> SegmentationScores:

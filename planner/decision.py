@@ -30,7 +30,8 @@ Rule, for the sigma just observed at h_max and each candidate level h' < h_max:
                          descend to h* iff S(sigma, h*) > 0 and G*(sigma, h*) > min_gain,
                          otherwise continue.  sigma = 0 always continues.
 T(h') = descent_time_s(h') is the extra flight time of the descent (injected; the conductor
-computes it with the same Ruckig limits as the flight).  lambda is the price of time in mIoU per
+computes it with the same Ruckig limits as the flight); with chained descents (planner.route),
+a region whose row neighbour is already chosen at the same h' is priced at chained_time_s(h').  lambda is the price of time in mIoU per
 second (planner.strategies.make_strategy).  The mission uses the slope of the lawnmower curve on
 the initialisation field, per h_max region:
   lambda = max(0, mean_regions(mIoU_{h_min} - mIoU_{h_max})) / dT_lm(h_min),
@@ -62,20 +63,16 @@ from __future__ import annotations
 
 import math
 import numbers
-import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
-# scikit-learn, scipy and threadpoolctl load on first use, inside the functions below: importing
-# them costs about 0.9 s of start-up, which a lawnmower mission never needs.
+from planner.gp import DEFAULT_MAX_POINTS, fit_gp
+
 if TYPE_CHECKING:
-    from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import Kernel
 
-DEFAULT_MAX_POINTS = 400
-DEFAULT_HYPER_POINTS = 64
 DEFAULT_SIGMA_MIN_RATIO = 0.01
 DEFAULT_MIN_GAIN = 1e-3
 DEFAULT_GRID_SIZE = 201
@@ -92,96 +89,6 @@ class Decision:
     def __post_init__(self) -> None:
         if self.descend != (self.altitude_m is not None):
             raise ValueError(f"Decision: descend={self.descend} needs altitude_m set exactly when descending, got {self.altitude_m!r}")
-
-
-def subsample_indices(n: int, max_points: int) -> np.ndarray:
-    """Deterministic cap: all rows if n <= max_points, else the newest half of the cap plus an even spread of the rest."""
-    if max_points < 2:
-        raise ValueError(f"max_points must be >= 2, got {max_points!r}")
-    if n <= max_points:
-        return np.arange(n)
-    n_new = max_points // 2
-    n_old = max_points - n_new
-    old = np.unique(np.linspace(0, n - n_new - 1, n_old).round().astype(int))
-    return np.concatenate([old, np.arange(n - n_new, n)])
-
-
-def make_kernel(x: np.ndarray) -> Kernel:
-    """ConstantKernel * RBF + WhiteKernel with the length scale started at the input spread."""
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
-
-    spread = float(np.ptp(x)) if x.size else 1.0
-    ls0 = max(0.5 * spread, 1e-3)
-    return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(ls0, (ls0 * 1e-2, ls0 * 1e2)) + WhiteKernel(0.1, (1e-6, 1e1))
-
-
-def _lbfgs(obj_func, initial_theta, bounds):
-    """L-BFGS-B on the negative log marginal likelihood with a relative tolerance of 1e-6.
-
-    scikit-learn's default runs to ~1e-9; the looser stop halves the evaluations with no
-    visible change of the hyperparameters at the precision the rule needs.
-    """
-    import scipy.optimize
-
-    res = scipy.optimize.minimize(
-        obj_func, initial_theta, method="L-BFGS-B", jac=True, bounds=bounds,
-        options={"ftol": 1e-6, "gtol": 1e-4, "maxiter": 200},
-    )
-    return res.x, res.fun
-
-
-def fit_gp(
-    x: np.ndarray,
-    y: np.ndarray,
-    *,
-    max_points: int = DEFAULT_MAX_POINTS,
-    hyper_points: int = DEFAULT_HYPER_POINTS,
-    n_restarts_optimizer: int = 0,
-    random_state: int = 0,
-    kernel: Kernel | None = None,
-) -> GaussianProcessRegressor:
-    """Fit a 1-D GP regression y(x): hyperparameters by maximum marginal likelihood, then condition.
-
-    The hyperparameters are learned on at most `hyper_points` rows and the returned model is
-    conditioned (hyperparameters fixed) on at most `max_points` rows; both subsets follow
-    `subsample_indices`.  `kernel` (e.g. a previous fit's kernel_) is the optimizer's start.
-    """
-    x = np.asarray(x, dtype=float).reshape(-1)
-    y = np.asarray(y, dtype=float).reshape(-1)
-    if x.shape != y.shape:
-        raise ValueError(f"fit_gp: x and y must have the same length, got {x.shape} and {y.shape}")
-    if x.size == 0:
-        raise ValueError("fit_gp: need at least one observation, got none")
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-        raise ValueError("fit_gp: observations must be finite")
-    from threadpoolctl import threadpool_limits
-
-    # small matrices: one BLAS thread is faster, and immune to spinning threads on a busy machine
-    with threadpool_limits(limits=1, user_api="blas"):
-        return _fit_gp_1d(x, y, max_points, hyper_points, n_restarts_optimizer, random_state, kernel)
-
-
-def _fit_gp_1d(x, y, max_points, hyper_points, n_restarts_optimizer, random_state, kernel) -> GaussianProcessRegressor:
-    from sklearn.exceptions import ConvergenceWarning
-    from sklearn.gaussian_process import GaussianProcessRegressor
-
-    hyper = subsample_indices(x.size, hyper_points)
-    learner = GaussianProcessRegressor(
-        kernel=kernel if kernel is not None else make_kernel(x[hyper]),
-        normalize_y=True,
-        optimizer=_lbfgs,
-        n_restarts_optimizer=n_restarts_optimizer,
-        random_state=random_state,
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        learner.fit(x[hyper, None], y[hyper])
-    if hyper.size == x.size:
-        return learner
-    idx = subsample_indices(x.size, max_points)
-    model = GaussianProcessRegressor(kernel=learner.kernel_, normalize_y=True, optimizer=None)
-    model.fit(x[idx, None], y[idx])
-    return model
 
 
 def field_time_price(miou_hmax: Sequence[float], miou_next: Sequence[float], descent_time_next_s: float) -> float:
@@ -215,6 +122,7 @@ class GPDecisionRule:
         time_price_per_s: float,
         *,
         frozen: bool = False,
+        chained_time_s: Callable[[float], float] | None = None,
         min_gain: float = DEFAULT_MIN_GAIN,
         sigma_min_ratio: float = DEFAULT_SIGMA_MIN_RATIO,
         max_points: int = DEFAULT_MAX_POINTS,
@@ -249,6 +157,11 @@ class GPDecisionRule:
         self.times_s = np.array([float(descent_time_s(h)) for h in self.candidates])
         if not np.all(np.isfinite(self.times_s)) or np.any(self.times_s < 0):
             raise ValueError(f"descent_time_s must return finite times >= 0 s, got {self.times_s.tolist()}")
+        # chained descents (planner.route): a region whose row neighbour is descended at the same h'
+        self.chained_times_s = (np.array([float(chained_time_s(h)) for h in self.candidates])
+                                if chained_time_s is not None else self.times_s)
+        if not np.all(np.isfinite(self.chained_times_s)) or np.any(self.chained_times_s < 0):
+            raise ValueError(f"chained_time_s must return finite times >= 0 s, got {self.chained_times_s.tolist()}")
         self.sigma_grid = np.linspace(0.0, 1.0, grid_size)
         self._o = o.copy()
         self._n_online = 0
@@ -320,7 +233,7 @@ class GPDecisionRule:
     def predicted_dsigma(self, sigma: float) -> np.ndarray:
         return sigma * self.rho_mean
 
-    def decide(self, sigma: float, h_max: float) -> Decision:
+    def decide(self, sigma: float, h_max: float, chained_altitude: float | None = None) -> Decision:
         if not (isinstance(sigma, numbers.Real) and 0.0 <= float(sigma) <= 1.0):
             raise ValueError(f"sigma must be a vegetation ratio in [0, 1], got {sigma!r}")
         self._check_h_max(h_max)
@@ -328,7 +241,9 @@ class GPDecisionRule:
         if sigma <= 0.0:
             return Decision(False, None, {"reason": "no vegetation", "sigma": sigma})
         g = self.gains(sigma)
-        scores = g - self.time_price_per_s * self.times_s
+        times = np.where([chained_altitude is not None and abs(h - chained_altitude) < 1e-6 for h in self.candidates],
+                         self.chained_times_s, self.times_s)
+        scores = g - self.time_price_per_s * times
         # highest altitude first so that ties go to the cheaper descent
         order = list(range(len(self.candidates)))[::-1]
         best = max(order, key=lambda k: (scores[k], self.candidates[k]))
@@ -336,7 +251,7 @@ class GPDecisionRule:
             "sigma": sigma,
             "candidates_m": list(self.candidates),
             "gain": g.tolist(),
-            "time_s": self.times_s.tolist(),
+            "time_s": times.tolist(),
             "score": scores.tolist(),
             "time_price_per_s": self.time_price_per_s,
             "predicted_dsigma": self.predicted_dsigma(sigma).tolist(),

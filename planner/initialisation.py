@@ -1,13 +1,21 @@
-"""Offline initialisation of the decision function on a field with ground truth.
+"""Offline initialisation of the decision functions on a field with ground truth.
 
-Pure orchestration: the conductor injects `observe(waypoints, gsd_m) -> (sigma, miou)`, which
-renders and segments the given plan's images and returns the semantic (vegetation) ratio and
-mIoU of the *region* those images cover, at that GSD (m/px).  For every h_max region of the
-initialisation field this module observes the region once at h_max (a one-waypoint plan) and
-once per lower level with the descent plan over its footprint, and records the O and I rows.
+Pure orchestration: the conductor injects `observe(waypoints, gsd_m) -> Seen`, which renders and
+segments the given plan's images and says what they show of the *region* those images cover, at
+that GSD (m/px): the predicted class shares and the network's uncertainty (a RegionSummary, which
+needs no ground truth), the region's mIoU and its confusion matrix against the ground truth.
+For every h_max region of the initialisation field this module observes the region once at
+h_max (a one-waypoint plan) and once per lower level with the descent plan over its footprint,
+and records what each level showed.
 
-An mIoU may be NaN (the conductor's choice for a region without labelled pixels); such a
-region still gives O rows but no I rows.
+From those records come the paper's O and I rows and, for the field-gain rule, the field-level
+gain of each descent: how much the whole init field's mIoU rises when that one region is seen at
+h' instead of h_max (the other regions staying at h_max), computed from the regions' confusion
+matrices and multiplied by the number of regions, so that a "per region equivalent" gain does not
+depend on the size of the field.
+
+An mIoU may be NaN (a region without labelled pixels); such a region still gives O rows but no
+I rows and no field gains.
 """
 from __future__ import annotations
 
@@ -24,14 +32,27 @@ from planner.coverage import descent_plan
 from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.pose import Pose
+from sim.core.summary import RegionSummary
 
-ObserveFn = Callable[[list[Pose], float], tuple[float, float]]
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+NUM_CLASSES = 3
+
+
+@dataclass(frozen=True)
+class Seen:
+    """What one level's images showed of a region."""
+
+    summary: RegionSummary
+    miou: float
+    confusion: tuple[int, ...] | None = None  # row-major C x (C + 1) counts (perception.metrics)
+
+
+ObserveFn = Callable[[list[Pose], float], Seen]
 
 
 @dataclass(frozen=True)
 class RegionRecord:
-    """One h_max region: its waypoint and the (sigma, mIoU) seen at every level, finest first."""
+    """One h_max region: its waypoint and what every level showed of it, finest first."""
 
     index: int
     x: float
@@ -39,11 +60,27 @@ class RegionRecord:
     altitudes_m: tuple[float, ...]
     sigma: tuple[float, ...]
     miou: tuple[float, ...]
+    crop: tuple[float, ...] = ()
+    weed: tuple[float, ...] = ()
+    uncertainty: tuple[float, ...] = ()
+    confusion: tuple[tuple[int, ...], ...] = ()
+
+    def summary(self, level_index: int) -> RegionSummary:
+        return RegionSummary(self.crop[level_index], self.weed[level_index], self.uncertainty[level_index])
+
+
+def field_miou(confusion: np.ndarray) -> float:
+    """mIoU over the classes of a C x (C + 1) confusion matrix (NaN classes left out)."""
+    c = confusion.shape[0]
+    tp = np.diag(confusion[:, :c]).astype(float)
+    union = confusion.sum(axis=1) + confusion[:, :c].sum(axis=0) - tp
+    ious = tp[union > 0] / union[union > 0]
+    return float(ious.mean()) if ious.size else math.nan
 
 
 @dataclass
 class InitialisationData:
-    """The O and I sets of one initialisation run, plus per-region records and what produced them."""
+    """What one initialisation run saw, per region and level, and what produced it."""
 
     gsd_levels_cm: tuple[float, ...]
     altitudes_m: tuple[float, ...]
@@ -80,6 +117,27 @@ class InitialisationData:
     def sigma_at(self, level_index: int) -> np.ndarray:
         return np.array([r.sigma[level_index] for r in self.regions], dtype=float)
 
+    @property
+    def has_confusions(self) -> bool:
+        return bool(self.regions) and all(len(r.confusion) == len(self.altitudes_m) for r in self.regions)
+
+    def field_gains(self) -> np.ndarray:
+        """n_regions x levels: per-region-equivalent field gain of seeing each region at each level
+        instead of h_max (0 at h_max; see the module docstring)."""
+        if not self.has_confusions:
+            raise ValueError("initialisation data has no per-region confusion matrices (format 1 or no ground truth)")
+        c = NUM_CLASSES
+        conf = np.array([[np.reshape(m, (c, c + 1)) for m in r.confusion] for r in self.regions], dtype=np.int64)
+        top = len(self.altitudes_m) - 1
+        base = conf[:, top].sum(axis=0)
+        base_miou = field_miou(base)
+        n = len(self.regions)
+        gains = np.zeros((n, len(self.altitudes_m)))
+        for i in range(n):
+            for k in range(top):
+                gains[i, k] = n * (field_miou(base - conf[i, top] + conf[i, k]) - base_miou)
+        return gains
+
     def to_json(self) -> str:
         payload = {
             "format_version": FORMAT_VERSION,
@@ -108,6 +166,10 @@ class InitialisationData:
                     altitudes_m=tuple(float(h) for h in r["altitudes_m"]),
                     sigma=tuple(float(s) for s in r["sigma"]),
                     miou=tuple(float("nan") if m is None else float(m) for m in r["miou"]),
+                    crop=tuple(float(v) for v in r.get("crop", ())),
+                    weed=tuple(float(v) for v in r.get("weed", ())),
+                    uncertainty=tuple(float(v) for v in r.get("uncertainty", ())),
+                    confusion=tuple(tuple(int(v) for v in m) for m in r.get("confusion", ())),
                 )
                 for r in payload["regions"]
             ]
@@ -127,16 +189,14 @@ class InitialisationData:
         return cls.from_json(p.read_text(), source=str(p))
 
 
-def _checked(result: tuple[float, float], what: str) -> tuple[float, float]:
-    try:
-        sigma, miou = (float(v) for v in result)
-    except (TypeError, ValueError):
-        raise ValueError(f"observe() for {what} must return (sigma, miou), got {result!r}") from None
-    if not (0.0 <= sigma <= 1.0):
-        raise ValueError(f"observe() for {what}: sigma must be in [0, 1], got {sigma!r}")
-    if math.isfinite(miou) and not (0.0 <= miou <= 1.0):
-        raise ValueError(f"observe() for {what}: miou must be in [0, 1] or NaN, got {miou!r}")
-    return sigma, miou
+def _checked(seen: Seen, what: str) -> Seen:
+    if not isinstance(seen, Seen):
+        raise ValueError(f"observe() for {what} must return a Seen, got {seen!r}")
+    if math.isfinite(seen.miou) and not (0.0 <= seen.miou <= 1.0):
+        raise ValueError(f"observe() for {what}: miou must be in [0, 1] or NaN, got {seen.miou!r}")
+    if seen.confusion is not None and len(seen.confusion) != NUM_CLASSES * (NUM_CLASSES + 1):
+        raise ValueError(f"observe() for {what}: confusion must hold {NUM_CLASSES * (NUM_CLASSES + 1)} counts")
+    return seen
 
 
 def initialise(
@@ -148,7 +208,7 @@ def initialise(
     meta: dict | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> InitialisationData:
-    """Observe every h_max region of the init field at every level and collect O, I and per-region records.
+    """Observe every h_max region of the init field at every level and collect the records.
 
     plan: the init field's coverage plan at h_max (one region per waypoint); within and data: the
     field's extent and data mask, which clip the descent plans as in a mission.
@@ -162,13 +222,15 @@ def initialise(
     camera = levels.camera
     regions: list[RegionRecord] = []
     for i, w in enumerate(plan):
-        sigmas, mious = [], []
+        seen = []
         for h, g in zip(levels.altitudes_m, levels.gsd_cm):
             sub = [w] if h == levels.h_max else descent_plan(camera, w, h, within=within, data=data)
-            s, m = _checked(observe(sub, g / 100.0), f"region {i} at {g} cm/px")
-            sigmas.append(s)
-            mious.append(m)
-        regions.append(RegionRecord(i, w.x, w.y, tuple(levels.altitudes_m), tuple(sigmas), tuple(mious)))
+            seen.append(_checked(observe(sub, g / 100.0), f"region {i} at {g} cm/px"))
+        confusions = tuple(s.confusion for s in seen) if all(s.confusion is not None for s in seen) else ()
+        regions.append(RegionRecord(
+            i, w.x, w.y, tuple(levels.altitudes_m), tuple(s.summary.sigma for s in seen), tuple(s.miou for s in seen),
+            tuple(s.summary.crop for s in seen), tuple(s.summary.weed for s in seen),
+            tuple(s.summary.uncertainty for s in seen), confusions))
         if progress is not None:
             progress(i + 1, len(plan))
     info = {"field_width_m": within.width, "field_height_m": within.height, "camera": asdict(camera)}

@@ -1,17 +1,30 @@
 """Mission strategies behind one small interface.
 
-  decide(sigma, h_max) -> Decision     at every h_max waypoint, from the image's vegetation ratio
-  observe_descent(sigma_hmax, sigma_hprime, h_max, h_prime) -> bool
-                                       after a descent; True when the strategy learned from it
+  decide(summary, h_max, chained_altitude=None) -> Decision
+        at every h_max waypoint, from what its image shows (sim.core.summary.RegionSummary);
+        chained_altitude: in chain mode, the altitude already chosen for the previous region of
+        the same row (a descent there at the same altitude chains, and costs less)
+  observe_descent(at_hmax, at_hprime, h_max, h_prime) -> bool
+        after a descent, what the region showed from h_max and from h'; True when the strategy
+        learned from it
 
-Strategies: "lawnmower" (never descends; the conductor flies it at --gsd), "adaptive" (the GP
-rule of planner.decision with O updated online), "non-adaptive" (the same rule, O frozen after
-initialisation) and "linear" (h' continuous and linear in sigma, fitted on the init field).
+Strategies are named variants (VARIANTS): a rule, frozen or learning online, with or without an
+upper confidence bound (ucb) and chained descents (chain):
+  "lawnmower"            never descends; the conductor flies it at --gsd
+  "adaptive"             the paper's GP rule (planner.decision), O updated online
+  "non-adaptive"         the same rule, O frozen after initialisation
+  "linear"               h' continuous and linear in sigma, fitted on the init field
+  "adaptive-chain"       the paper's rule with chained descents (planner.route)
+  "adaptive-field"       the field-gain rule (planner.field_gain), its reveal model updated online
+  "non-adaptive-field"   the field-gain rule, frozen
+  "adaptive-field-ucb"   the field-gain rule with an upper confidence bound (beta = 1)
+  "adaptive-field-chain" the field-gain rule with chained descents
+  "adaptive-field-ucb-chain"  both
 """
 from __future__ import annotations
 
 import math
-import numbers
+from dataclasses import dataclass
 from typing import Callable, Protocol
 
 import numpy as np
@@ -19,22 +32,54 @@ import numpy as np
 from planner.altitudes import AltitudeLevels
 from planner.decision import Decision, GPDecisionRule, field_time_price
 from planner.initialisation import InitialisationData
+from sim.core.summary import RegionSummary
 
-STRATEGY_NAMES = ("lawnmower", "adaptive", "non-adaptive", "linear")
+
+@dataclass(frozen=True)
+class Variant:
+    """What a strategy name stands for."""
+
+    rule: str  # "lawnmower" | "paper" | "field" | "linear"
+    frozen: bool = False
+    ucb_beta: float = 0.0
+    chain: bool = False
+
+
+UCB_BETA = 1.0
+VARIANTS: dict[str, Variant] = {
+    "lawnmower": Variant("lawnmower"),
+    "adaptive": Variant("paper"),
+    "non-adaptive": Variant("paper", frozen=True),
+    "linear": Variant("linear"),
+    "adaptive-chain": Variant("paper", chain=True),
+    "adaptive-field": Variant("field"),
+    "non-adaptive-field": Variant("field", frozen=True),
+    "adaptive-field-ucb": Variant("field", ucb_beta=UCB_BETA),
+    "adaptive-field-chain": Variant("field", chain=True),
+    "adaptive-field-ucb-chain": Variant("field", ucb_beta=UCB_BETA, chain=True),
+}
+STRATEGY_NAMES = tuple(VARIANTS)
+
+
+def variant_of(name: str) -> Variant:
+    key = name.strip().lower().replace("_", "-") if isinstance(name, str) else name
+    if key not in VARIANTS:
+        raise ValueError(f"unknown strategy {name!r}; expected one of {', '.join(STRATEGY_NAMES)}")
+    return VARIANTS[key]
 
 
 class Strategy(Protocol):
     name: str
 
-    def decide(self, sigma: float, h_max: float) -> Decision: ...
+    def decide(self, summary: RegionSummary, h_max: float, chained_altitude: float | None = None) -> Decision: ...
 
-    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool: ...
+    def observe_descent(self, at_hmax: RegionSummary, at_hprime: RegionSummary, h_max: float, h_prime: float) -> bool: ...
 
 
-def _check_sigma(sigma: float) -> float:
-    if not (isinstance(sigma, numbers.Real) and 0.0 <= float(sigma) <= 1.0):
-        raise ValueError(f"sigma must be a vegetation ratio in [0, 1], got {sigma!r}")
-    return float(sigma)
+def _check_summary(summary: RegionSummary) -> RegionSummary:
+    if not isinstance(summary, RegionSummary):
+        raise ValueError(f"a strategy decides from a RegionSummary, got {type(summary).__name__}")
+    return summary
 
 
 class LawnmowerStrategy:
@@ -42,26 +87,40 @@ class LawnmowerStrategy:
 
     name = "lawnmower"
 
-    def decide(self, sigma: float, h_max: float) -> Decision:
-        _check_sigma(sigma)
-        return Decision(False, None, {"reason": "lawnmower never descends", "sigma": float(sigma)})
+    def decide(self, summary: RegionSummary, h_max: float, chained_altitude: float | None = None) -> Decision:
+        _check_summary(summary)
+        return Decision(False, None, {"reason": "lawnmower never descends", "sigma": summary.sigma})
 
-    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool:
+    def observe_descent(self, at_hmax: RegionSummary, at_hprime: RegionSummary, h_max: float, h_prime: float) -> bool:
         return False
 
 
 class GPStrategy:
-    """The GP decision rule; 'adaptive' learns online, 'non-adaptive' is frozen."""
+    """The paper's GP decision rule (it reads sigma); 'adaptive' learns online, 'non-adaptive' is frozen."""
 
     def __init__(self, rule: GPDecisionRule, name: str) -> None:
         self.rule = rule
         self.name = name
 
-    def decide(self, sigma: float, h_max: float) -> Decision:
-        return self.rule.decide(sigma, h_max)
+    def decide(self, summary: RegionSummary, h_max: float, chained_altitude: float | None = None) -> Decision:
+        return self.rule.decide(_check_summary(summary).sigma, h_max, chained_altitude)
 
-    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool:
-        return self.rule.observe_descent(sigma_hmax, sigma_hprime, h_max, h_prime)
+    def observe_descent(self, at_hmax: RegionSummary, at_hprime: RegionSummary, h_max: float, h_prime: float) -> bool:
+        return self.rule.observe_descent(at_hmax.sigma, at_hprime.sigma, h_max, h_prime)
+
+
+class FieldGainStrategy:
+    """The field-gain rule (planner.field_gain)."""
+
+    def __init__(self, rule, name: str) -> None:
+        self.rule = rule
+        self.name = name
+
+    def decide(self, summary: RegionSummary, h_max: float, chained_altitude: float | None = None) -> Decision:
+        return self.rule.decide(_check_summary(summary), h_max, chained_altitude)
+
+    def observe_descent(self, at_hmax: RegionSummary, at_hprime: RegionSummary, h_max: float, h_prime: float) -> bool:
+        return self.rule.observe_descent(at_hmax, at_hprime, h_max, h_prime)
 
 
 def best_altitudes(init: InitialisationData, times_s: dict[float, float], time_price_per_s: float) -> np.ndarray:
@@ -111,8 +170,8 @@ class LinearStrategy:
     def altitude(self, sigma: float) -> float:
         return float(np.clip(self.intercept_m + self.slope_m * sigma, self.h_min, self.h_max))
 
-    def decide(self, sigma: float, h_max: float) -> Decision:
-        sigma = _check_sigma(sigma)
+    def decide(self, summary: RegionSummary, h_max: float, chained_altitude: float | None = None) -> Decision:
+        sigma = _check_summary(summary).sigma
         if abs(h_max - self.h_max) > 1e-6 * max(1.0, self.h_max):
             raise ValueError(f"h_max {h_max!r} m differs from the fitted h_max {self.h_max!r} m")
         h = self.altitude(sigma)
@@ -121,7 +180,7 @@ class LinearStrategy:
             return Decision(True, h, {**details, "reason": "linear altitude below h_max"})
         return Decision(False, None, {**details, "reason": "linear altitude at h_max"})
 
-    def observe_descent(self, sigma_hmax: float, sigma_hprime: float, h_max: float, h_prime: float) -> bool:
+    def observe_descent(self, at_hmax: RegionSummary, at_hprime: RegionSummary, h_max: float, h_prime: float) -> bool:
         return False
 
 
@@ -143,37 +202,53 @@ def make_strategy(
     levels: AltitudeLevels | None = None,
     init_data: InitialisationData | None = None,
     descent_time_s: Callable[[float], float] | None = None,
+    chained_time_s: Callable[[float], float] | None = None,
     time_price_per_s: float | None = None,
     lawnmower_extra_time_s: Callable[[float], float] | None = None,
     price_scale: float = 1.0,
     linear_epsilon_m: float = 0.25,
     **rule_kwargs,
 ) -> Strategy:
-    """Build a strategy by name ("lawnmower", "adaptive", "non-adaptive", "linear").
+    """Build a strategy by name (VARIANTS).
 
-    All but "lawnmower" need levels, init_data and descent_time_s.  The price of time is
-    time_price_per_s when given; else, with lawnmower_extra_time_s(h) (the extra mission time per
-    h_max region of flying the whole field at h instead of h_max), price_scale times the slope of
-    the lawnmower curve on the init data: mean region mIoU gain of the lowest level over h_max
-    divided by lawnmower_extra_time_s(h_min); else price_scale * planner.decision.field_time_price
-    of the next level below h_max per second of its descent.
-    rule_kwargs go to GPDecisionRule (min_gain, max_points, random_state, ...).
+    All but "lawnmower" need levels, init_data and descent_time_s (and chained_time_s for a chain
+    variant). The price of time is time_price_per_s when given; else, with
+    lawnmower_extra_time_s(h) (the extra mission time per h_max region of flying the whole field
+    at h instead of h_max), price_scale times the slope of the init data's lawnmower curve in the
+    rule's own units: for the paper's rule and the linear one the mean region mIoU gain of the
+    lowest level over h_max, for the field-gain rule the mean per-region-equivalent field gain
+    (planner.field_gain), each divided by lawnmower_extra_time_s(h_min); else (paper's rule
+    only) price_scale * planner.decision.field_time_price of the next level below h_max per
+    second of its descent. rule_kwargs go to the rule (min_gain, random_state, ...).
     """
-    key = name.strip().lower().replace("_", "-") if isinstance(name, str) else name
-    if key == "lawnmower":
+    variant = variant_of(name)
+    key = name.strip().lower().replace("_", "-")
+    if variant.rule == "lawnmower":
         return LawnmowerStrategy()
-    if key not in STRATEGY_NAMES:
-        raise ValueError(f"unknown strategy {name!r}; expected one of {', '.join(STRATEGY_NAMES)}")
     if levels is None or init_data is None or descent_time_s is None:
         raise ValueError(f"strategy {key!r} needs levels, init_data and descent_time_s")
+    if variant.chain and chained_time_s is None:
+        raise ValueError(f"strategy {key!r} chains descents and needs chained_time_s")
     if len(levels) < 2:
         raise ValueError(f"strategy {key!r} needs at least two GSD levels, got {levels.gsd_cm}")
     _check_init_matches(levels, init_data)
+    if not (price_scale >= 0):
+        raise ValueError(f"price_scale must be >= 0, got {price_scale!r}")
     candidates = levels.lower_than(levels.h_max)
     times = {h: float(descent_time_s(h)) for h in candidates}
+    chained = (lambda h: float(chained_time_s(h))) if variant.chain else None
+    if variant.rule == "field":
+        from planner.field_gain import FieldGainRule, field_gain_price
+
+        if time_price_per_s is None:
+            if lawnmower_extra_time_s is None:
+                raise ValueError(f"strategy {key!r} prices time by the lawnmower curve and needs lawnmower_extra_time_s")
+            time_price_per_s = price_scale * field_gain_price(init_data, float(lawnmower_extra_time_s(levels.h_min)))
+        rule_kwargs = {k: v for k, v in rule_kwargs.items() if k in ("min_gain", "random_state")}
+        return FieldGainStrategy(FieldGainRule(init_data, candidates, lambda h: times[h], time_price_per_s,
+                                               chained_time_s=chained, frozen=variant.frozen,
+                                               ucb_beta=variant.ucb_beta, **rule_kwargs), key)
     if time_price_per_s is None:
-        if not (price_scale >= 0):
-            raise ValueError(f"price_scale must be >= 0, got {price_scale!r}")
         top = len(levels) - 1
         if lawnmower_extra_time_s is not None:
             # the slope of the lawnmower curve: mIoU per second of flying the whole field at the
@@ -186,7 +261,7 @@ def make_strategy(
             time_price_per_s = price_scale * field_time_price(
                 init_data.miou_at(top), init_data.miou_at(next_index), times[levels.altitudes_m[next_index]]
             )
-    if key == "linear":
+    if variant.rule == "linear":
         return LinearStrategy.fit(init_data, times, time_price_per_s, linear_epsilon_m)
     rule = GPDecisionRule(
         init_data.o_rows(),
@@ -195,7 +270,8 @@ def make_strategy(
         candidates,
         lambda h: times[h],
         time_price_per_s,
-        frozen=(key == "non-adaptive"),
+        frozen=variant.frozen,
+        chained_time_s=chained,
         **rule_kwargs,
     )
     return GPStrategy(rule, key)

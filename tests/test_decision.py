@@ -1,14 +1,8 @@
 import numpy as np
 import pytest
 
-from planner.decision import (
-    Decision,
-    GPDecisionRule,
-    field_time_price,
-    fit_gp,
-    monotone_envelope,
-    subsample_indices,
-)
+from planner.decision import Decision, GPDecisionRule, field_time_price, monotone_envelope
+from planner.gp import fit_gp, subsample_indices
 
 H_MAX = 16.5
 LEVELS = (5.5, 8.25, 11.0, 13.75)

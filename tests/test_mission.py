@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from perception.regions import observe_region, region_sigma
+from perception.regions import observe_region, region_summary
 from perception.weights import DEFAULT_WEIGHTS, weights_for_bands
 from sim.cli import parse_compute_time
 from sim.core.camera import CameraModel
@@ -59,15 +59,20 @@ def test_observe_region_pools_only_pixels_in_the_region_and_field():
     assert observe_region([cap], [pred0], field, Rect(0.0, 0.0, 10.0, 3.0)).sigma == 0.0
 
 
-def test_region_sigma_equals_the_pooled_observation():
+def test_region_summary_equals_the_pooled_observation():
     field = _flat_field()
     camera = CameraModel(image_width_px=48, image_height_px=36)
     cap = _capture(field, camera, Pose(3.0, 1.5, camera.altitude_for_gsd(0.05), yaw=0.4))
-    pred = np.random.default_rng(0).integers(0, 3, (36, 48)).astype(np.uint8)
+    rng = np.random.default_rng(0)
+    pred = rng.integers(0, 3, (36, 48)).astype(np.uint8)
+    confidence = rng.integers(0, 256, (36, 48)).astype(np.uint8)
     for rect in (Rect(0.0, 0.0, 10.0, 3.0), Rect(2.5, 1.0, 3.5, 2.0)):
-        assert region_sigma(cap, pred, field, rect) == pytest.approx(observe_region([cap], [pred], field, rect).sigma)
+        one = region_summary(cap, pred, confidence, field, rect)
+        pooled = observe_region([cap], [pred], field, rect, confidences=[confidence])
+        assert (one.crop, one.weed, one.uncertainty) == pytest.approx((pooled.crop, pooled.weed, pooled.uncertainty))
+        assert one.sigma == pytest.approx(pooled.sigma) and 0.0 < one.uncertainty < 1.0
     with pytest.raises(ValueError, match="outside the field"):
-        region_sigma(cap, pred, field, Rect(20.0, 20.0, 21.0, 21.0))
+        region_summary(cap, pred, confidence, field, Rect(20.0, 20.0, 21.0, 21.0))
 
 
 def test_compute_charges_cpu_time_per_thread_not_waiting():

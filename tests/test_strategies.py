@@ -6,7 +6,7 @@ import pytest
 from planner.altitudes import altitude_levels
 from planner.coverage import field_lawnmower, footprint_rect
 from planner.decision import Decision
-from planner.initialisation import InitialisationData, initialise
+from planner.initialisation import InitialisationData, Seen, initialise
 from planner.strategies import (
     GPStrategy,
     LawnmowerStrategy,
@@ -15,6 +15,7 @@ from planner.strategies import (
 )
 from sim.core.camera import CameraModel
 from sim.core.geometry import Rect
+from sim.core.summary import RegionSummary
 
 CAM = CameraModel()
 LEVELS = altitude_levels(CAM)  # 1.0 ... 3.0 cm/px
@@ -41,7 +42,24 @@ class FakeObserve:
         g = gsd_m * 100.0
         sigma = true * (1.0 - 0.1 * (g - 1.0))
         miou = 0.9 - 0.2 * true * (g - 1.0) / 2.0
-        return sigma, miou
+        return Seen(RegionSummary(crop=0.7 * sigma, weed=0.3 * sigma, uncertainty=0.05 * g), miou,
+                    fake_confusion(true, g))
+
+
+def fake_confusion(true_veg: float, gsd_cm: float, pixels: int = 10_000) -> tuple[int, ...]:
+    """Soil / crop / weed counts of a region whose weeds, then crops, blur into soil as the GSD grows."""
+    truth = np.array([1.0 - true_veg, 0.7 * true_veg, 0.3 * true_veg]) * pixels
+    lost = np.array([0.0, 0.1, 0.4]) * (gsd_cm - 1.0) / 2.0  # share of each class predicted soil
+    conf = np.zeros((3, 4))
+    for c in range(3):
+        conf[c, c] = truth[c] * (1.0 - lost[c])
+        conf[c, 0] += truth[c] * lost[c]
+    return tuple(int(round(v)) for v in conf.ravel())
+
+
+def S(sigma: float) -> RegionSummary:
+    """A summary with the given vegetation ratio, 70 % of it crop."""
+    return RegionSummary(crop=0.7 * sigma, weed=0.3 * sigma)
 
 
 def descent_time(h):
@@ -109,12 +127,12 @@ def test_initialise_json_round_trip(init_data, tmp_path):
 
 
 def test_initialise_rejects_bad_observe():
-    with pytest.raises(ValueError, match="sigma"):
-        _initialise(lambda wps, g: (1.5, 0.5))
-    with pytest.raises(ValueError, match="sigma, miou"):
-        _initialise(lambda wps, g: 0.5)
+    with pytest.raises(ValueError, match="must return a Seen"):
+        _initialise(lambda wps, g: (0.5, 0.5))
+    with pytest.raises(ValueError, match="miou must be in"):
+        _initialise(lambda wps, g: Seen(RegionSummary(0.1, 0.1), 1.5))
     with pytest.raises(ValueError, match="two GSD levels"):
-        _initialise(lambda wps, g: (0.5, 0.5), levels=altitude_levels(CAM, [3.0]))
+        _initialise(lambda wps, g: Seen(RegionSummary(0.1, 0.1), 0.5), levels=altitude_levels(CAM, [3.0]))
 
 
 def test_make_strategy_names_and_errors(init_data):
@@ -136,21 +154,21 @@ def test_make_strategy_names_and_errors(init_data):
 
 def test_lawnmower_never_descends():
     s = LawnmowerStrategy()
-    assert all(not s.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 11))
-    assert s.observe_descent(0.3, 0.4, LEVELS.h_max, LEVELS.h_min) is False
+    assert all(not s.decide(S(float(v)), LEVELS.h_max).descend for v in np.linspace(0, 1, 11))
+    assert s.observe_descent(S(0.3), S(0.4), LEVELS.h_max, LEVELS.h_min) is False
 
 
 def test_adaptive_descends_where_vegetation_is_dense(init_data):
     s = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time)
-    sparse, dense = s.decide(0.05, LEVELS.h_max), s.decide(0.6, LEVELS.h_max)
+    sparse, dense = s.decide(S(0.05), LEVELS.h_max), s.decide(S(0.6), LEVELS.h_max)
     assert not sparse.descend
     assert dense.descend and dense.altitude_m in LEVELS.altitudes_m[:-1]
-    assert s.decide(0.0, LEVELS.h_max) == Decision(False, None, s.decide(0.0, LEVELS.h_max).details)
+    assert s.decide(S(0.0), LEVELS.h_max) == Decision(False, None, s.decide(S(0.0), LEVELS.h_max).details)
     # a user price of time overrides the field-derived one
     cheap = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time,
                           time_price_per_s=0.0)
-    n_cheap = sum(cheap.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 51))
-    n_default = sum(s.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 51))
+    n_cheap = sum(cheap.decide(S(float(v)), LEVELS.h_max).descend for v in np.linspace(0, 1, 51))
+    n_default = sum(s.decide(S(float(v)), LEVELS.h_max).descend for v in np.linspace(0, 1, 51))
     assert n_cheap > n_default
 
 
@@ -158,16 +176,16 @@ def test_adaptive_learns_online_non_adaptive_does_not(init_data):
     kw = dict(levels=LEVELS, init_data=init_data, descent_time_s=descent_time)
     adaptive, frozen = make_strategy("adaptive", **kw), make_strategy("non-adaptive", **kw)
     grid = np.linspace(0, 1, 51)
-    before = [adaptive.decide(float(v), LEVELS.h_max).descend for v in grid]
-    frozen_before = [frozen.decide(float(v), LEVELS.h_max).altitude_m for v in grid]
+    before = [adaptive.decide(S(float(v)), LEVELS.h_max).descend for v in grid]
+    frozen_before = [frozen.decide(S(float(v)), LEVELS.h_max).altitude_m for v in grid]
     for k in range(12):
         s = 0.3 + 0.03 * k
         h = LEVELS.altitudes_m[k % 4]
-        assert adaptive.observe_descent(s, s, LEVELS.h_max, h) is True  # descents reveal nothing
-        assert frozen.observe_descent(s, s, LEVELS.h_max, h) is False
-    after = [adaptive.decide(float(v), LEVELS.h_max).descend for v in grid]
+        assert adaptive.observe_descent(S(s), S(s), LEVELS.h_max, h) is True  # descents reveal nothing
+        assert frozen.observe_descent(S(s), S(s), LEVELS.h_max, h) is False
+    after = [adaptive.decide(S(float(v)), LEVELS.h_max).descend for v in grid]
     assert sum(after) < sum(before)
-    assert [frozen.decide(float(v), LEVELS.h_max).altitude_m for v in grid] == frozen_before
+    assert [frozen.decide(S(float(v)), LEVELS.h_max).altitude_m for v in grid] == frozen_before
 
 
 def test_linear_strategy(init_data):
@@ -177,15 +195,15 @@ def test_linear_strategy(init_data):
     hs = [lin.altitude(float(v)) for v in np.linspace(0, 1, 21)]
     assert all(LEVELS.h_min <= h <= LEVELS.h_max for h in hs)
     assert hs == sorted(hs, reverse=True)
-    d = lin.decide(0.9, LEVELS.h_max)
+    d = lin.decide(S(0.9), LEVELS.h_max)
     assert d.descend and LEVELS.h_min <= d.altitude_m < LEVELS.h_max - lin.epsilon_m
     # a continuous altitude, not necessarily a level
     mid = LinearStrategy(20.0, -10.0, LEVELS.h_min, LEVELS.h_max)
-    assert mid.decide(0.5, LEVELS.h_max).altitude_m == pytest.approx(15.0)
-    assert not mid.decide(0.0, LEVELS.h_max).descend  # clipped to h_max
-    assert lin.observe_descent(0.3, 0.2, LEVELS.h_max, LEVELS.h_min) is False
+    assert mid.decide(S(0.5), LEVELS.h_max).altitude_m == pytest.approx(15.0)
+    assert not mid.decide(S(0.0), LEVELS.h_max).descend  # clipped to h_max
+    assert lin.observe_descent(S(0.3), S(0.2), LEVELS.h_max, LEVELS.h_min) is False
     with pytest.raises(ValueError):
-        lin.decide(0.5, 99.0)
+        lin.decide(S(0.5), 99.0)
 
 
 def test_lawnmower_slope_price_of_time(init_data):
@@ -197,5 +215,5 @@ def test_lawnmower_slope_price_of_time(init_data):
     assert s.rule.time_price_per_s == pytest.approx(max(0.0, gain) / 40.0)
     dearer = make_strategy("adaptive", levels=LEVELS, init_data=init_data, descent_time_s=descent_time,
                            lawnmower_extra_time_s=lambda h: 10.0)  # a cheaper low lawnmower: time is dearer
-    n = [sum(r.decide(float(v), LEVELS.h_max).descend for v in np.linspace(0, 1, 51)) for r in (s, dearer)]
+    n = [sum(r.decide(S(float(v)), LEVELS.h_max).descend for v in np.linspace(0, 1, 51)) for r in (s, dearer)]
     assert n[1] <= n[0]

@@ -5,7 +5,8 @@ import time
 
 import numpy as np
 
-from planner.decision import GPDecisionRule, fit_gp
+from planner.decision import GPDecisionRule
+from planner.gp import fit_gp
 
 
 def bench_decision(n_points: int = 200, repeats: int = 5, seed: int = 0) -> dict:

@@ -21,12 +21,12 @@ import numpy as np
 from perception.field_map import FieldMap
 from perception.inference import Segmenter
 from perception.metrics import evaluate
-from perception.regions import observe_region, region_sigma
+from perception.regions import observe_region, region_summary
 from perception.weights import load_metadata, weights_bands, weights_for_bands
 from planner.altitudes import AltitudeLevels, altitude_levels
 from planner.coverage import coverage_plan
 from planner.route import COVERAGE, Descent, Route, Stop
-from planner.strategies import Strategy
+from planner.strategies import Strategy, variant_of
 from sim.core.capture import Capture
 from sim.core.field import Field
 from sim.core.process import process_age_s
@@ -99,11 +99,11 @@ class Mission:
             for stop in rig.route:
                 leg = self._fly(rig, stop)
                 capture = self._capture(rig)
-                prediction, compute = self._segment(rig, capture)
+                prediction, confidence, compute = self._segment(rig, capture)
                 self._fuse(rig, capture, prediction)
-                record = self._record(rig, stop, capture, prediction, leg, compute)
+                record = self._record(rig, stop, capture, prediction, confidence, leg, compute)
                 self._show(rig, observer, capture, prediction, record)
-                self._decide(rig, stop, record, capture, prediction)
+                self._decide(rig, stop, record, (capture, prediction, confidence))
                 if self.progress is not None:
                     self.progress(rig.route.done, len(rig.route))
         except FlightDiverged as exc:
@@ -140,7 +140,8 @@ class Mission:
         self.stage = "while building the world"
         with clock("start-up: world"):
             coverage = coverage_plan(cfg.camera, field.data_mask, self.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
-            route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask)
+            route = Route(coverage, cfg.camera, within=field.rect, data=field.data_mask,
+                          chain=variant_of(cfg.strategy).chain)
             field_map = FieldMap.for_field(field, cfg.map_cell_m)
             world = World(field, renderer=cfg.renderer, cache_dir=cfg.cache_dir)
             first = coverage[0]
@@ -200,30 +201,31 @@ class Mission:
         with rig.clock("capture"):
             return rig.world.capture(self.config.camera, rig.flight.pose(), time_s=rig.flight.time_s)
 
-    def _segment(self, rig: _Rig, capture: Capture) -> tuple[np.ndarray, Compute]:
-        """The network's labels for the image; the vehicle hovers while it runs."""
+    def _segment(self, rig: _Rig, capture: Capture) -> tuple[np.ndarray, np.ndarray, Compute]:
+        """The network's labels and confidences for the image; the vehicle hovers while it runs."""
         if capture.bands != rig.segmenter.bands:
             raise ValueError(f"capture bands {capture.bands} differ from the network's {rig.segmenter.bands}")
         with rig.clock("segmentation"), Compute(rig.segmenter.max_threads) as compute:
-            prediction = rig.segmenter.segment(capture.rgb)
+            prediction, confidence = rig.segmenter.segment_with_confidence(capture.rgb)
         with rig.clock("flight"):
             rig.flight.hover(self._latency(compute.network_s), "segmentation")
-        return prediction, compute
+        return prediction, confidence, compute
 
     def _fuse(self, rig: _Rig, capture: Capture, prediction: np.ndarray) -> None:
         with rig.clock("map fusion"):
             rig.field_map.add_capture(capture, prediction)
 
-    def _record(self, rig: _Rig, stop: Stop, capture: Capture, prediction: np.ndarray, leg: LegResult,
-                compute: Compute) -> ImageRecord:
-        """The image's row: where and when, its sigma over the stop's footprint, its image mIoU."""
+    def _record(self, rig: _Rig, stop: Stop, capture: Capture, prediction: np.ndarray, confidence: np.ndarray,
+                leg: LegResult, compute: Compute) -> ImageRecord:
+        """The image's row: where and when, what it shows of the stop's footprint, its image mIoU."""
         with rig.clock("region statistics"):
-            sigma = region_sigma(capture, prediction, rig.field, rig.route.region(stop))
+            summary = region_summary(capture, prediction, confidence, rig.field, rig.route.region(stop))
         with rig.clock("evaluation"):
             miou = evaluate(capture.labels, prediction).miou
         record = ImageRecord(
             index=len(rig.images), kind=stop.kind, time_s=capture.time_s, pose=capture.pose,
-            gsd_cm=100.0 * capture.gsd_m, sigma=sigma, miou=miou, segment_s=compute.wall_s,
+            gsd_cm=100.0 * capture.gsd_m, sigma=summary.sigma, crop=summary.crop, weed=summary.weed,
+            uncertainty=summary.uncertainty, miou=miou, segment_s=compute.wall_s,
             compute_s=self._latency(compute.network_s), leg_flown_s=leg.flown_s, leg_ruckig_s=leg.ruckig_duration_s,
             capture_speed_mps=leg.capture_speed_mps,
         )
@@ -236,35 +238,36 @@ class Mission:
             with rig.clock("video"):
                 observer.on_capture(capture, prediction, rig.field_map, record)
 
-    def _decide(self, rig: _Rig, stop: Stop, record: ImageRecord, capture: Capture, prediction: np.ndarray) -> None:
+    def _decide(self, rig: _Rig, stop: Stop, record: ImageRecord, observation: tuple) -> None:
         """At a coverage stop: descend or continue. At a descent's last stop: learn from it.
         The vehicle hovers for the time the decision takes."""
         if not self.config.adaptive:
             return
         with rig.clock("decision"), Compute(threads=1) as compute:
-            decided = self._plan(rig, stop, record, capture, prediction)
+            decided = self._plan(rig, stop, record, observation)
         if decided:
             with rig.clock("flight"):
                 rig.flight.hover(self._latency(compute.network_s), "planning")
 
-    def _plan(self, rig: _Rig, stop: Stop, record: ImageRecord, capture: Capture, prediction: np.ndarray) -> bool:
+    def _plan(self, rig: _Rig, stop: Stop, record: ImageRecord, observation: tuple) -> bool:
         """Descend or continue at a coverage stop; learn at a descent's last stop. False: nothing to decide."""
         if stop.kind == COVERAGE:
-            decision = rig.strategy.decide(record.sigma, rig.h_max)
+            decision = rig.strategy.decide(record.summary, rig.h_max, rig.route.chain_context(stop))
             if decision.descend:
                 rig.route.descend(stop, decision.altitude_m, record.index, record.sigma)
             return True
-        finished = rig.route.observe(stop, (capture, prediction))
+        finished = rig.route.observe(stop, observation)
         if finished is None:
             return False
         self._learn(rig, finished)
         return True
 
     def _learn(self, rig: _Rig, descent: Descent) -> None:
-        """What the descent revealed (sigma over the parent region at h') goes to the strategy."""
-        captures, predictions = zip(*descent.observations)
-        seen = observe_region(list(captures), list(predictions), rig.field, descent.region)
-        learned = rig.strategy.observe_descent(descent.sigma_hmax, seen.sigma, rig.h_max, descent.altitude_m)
+        """What the descent revealed (the parent region's summary at h') goes to the strategy."""
+        captures, predictions, confidences = zip(*descent.observations)
+        seen = observe_region(list(captures), list(predictions), rig.field, descent.region, confidences=list(confidences))
+        at_hmax = rig.images[descent.parent_image].summary
+        learned = rig.strategy.observe_descent(at_hmax, seen.summary, rig.h_max, descent.altitude_m)
         rig.descents.append(DescentRecord(
             descent.parent_image, descent.altitude_m, 100.0 * self.config.camera.gsd(descent.altitude_m),
             descent.stops, descent.sigma_hmax, seen.sigma, learned))

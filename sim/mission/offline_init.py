@@ -22,9 +22,9 @@ from perception.inference import Segmenter
 from perception.regions import observe_region
 from planner.altitudes import AltitudeLevels
 from planner.coverage import coverage_plan, footprint_rect
-from planner.initialisation import InitialisationData, initialise
-from planner.strategies import Strategy, make_strategy
-from planner.timing import descent_time_s, plan_time_s
+from planner.initialisation import InitialisationData, Seen, initialise
+from planner.strategies import Strategy, make_strategy, variant_of
+from planner.timing import chained_descent_time_s, descent_time_s, opening_descent_time_s, plan_time_s
 from sim.core.camera import CameraModel
 from sim.core.classes import IGNORE
 from sim.core.field import Field
@@ -37,7 +37,7 @@ from sim.flight.trajectory import Leg, TrajectoryLimits
 from sim.mission.config import NOMINAL_COMPUTE_S, MissionConfig
 from sim.world.world import World
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: class shares, uncertainty and confusion per region and level
 
 
 def cache_key(field: Field, weights_id: str, camera: CameraModel, levels: AltitudeLevels, renderer: str) -> str:
@@ -76,14 +76,14 @@ class RegionObserver:
                 return rect
         raise ValueError(f"waypoint ({waypoint.x:.2f}, {waypoint.y:.2f}) lies in no h_max region")
 
-    def __call__(self, waypoints: list[Pose], gsd_m: float) -> tuple[float, float]:
+    def __call__(self, waypoints: list[Pose], gsd_m: float) -> Seen:
         rect = self.region_of(waypoints[0])
         captures = [self.world.capture(self.camera, w) for w in waypoints]
         # one image at a time: the network is traced for batch 1 already, other batch sizes would each trace again
-        predictions = [self.segmenter.segment(c.rgb) for c in captures]
+        labelled = [self.segmenter.segment_with_confidence(c.rgb) for c in captures]
         self.images += len(captures)
-        obs = observe_region(captures, predictions, self.world.field, rect)
-        return obs.sigma, obs.miou
+        obs = observe_region(captures, [p for p, _ in labelled], self.world.field, rect, confidences=[c for _, c in labelled])
+        return Seen(obs.summary, obs.miou, tuple(int(v) for v in obs.confusion.ravel()))
 
 
 def initialisation_data(
@@ -142,9 +142,13 @@ def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Fi
               for a in (h, h_max)]
         return (lm[0] - lm[1]) / n_regions
 
+    if variant_of(config.strategy).chain:  # a row's first chosen region opens its low pass, the others chain
+        opening = lambda h: opening_descent_time_s(camera, leg_s, h_max, h, per_image)  # noqa: E731
+        chained = lambda h: chained_descent_time_s(camera, leg_s, h_max, h, per_image)  # noqa: E731
+    else:
+        opening, chained = (lambda h: descent_time_s(camera, leg_s, h_max, h, per_image)), None
     strategy = make_strategy(
-        config.strategy, levels=levels, init_data=data,
-        descent_time_s=lambda h: descent_time_s(camera, leg_s, h_max, h, per_image),
+        config.strategy, levels=levels, init_data=data, descent_time_s=opening, chained_time_s=chained,
         lawnmower_extra_time_s=lawnmower_extra_time_s, price_scale=config.price_scale,
         random_state=config.seed,
     )

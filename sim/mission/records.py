@@ -11,6 +11,7 @@ from typing import Iterator
 from perception.field_map import FieldMap
 from sim.core.field import Field
 from sim.core.pose import Pose
+from sim.core.summary import RegionSummary
 from sim.flight.simulator import FlightSim, LegResult
 from sim.mission.config import MissionConfig
 
@@ -24,13 +25,20 @@ class ImageRecord:
     time_s: float
     pose: Pose
     gsd_cm: float
-    sigma: float
+    sigma: float  # vegetation ratio predicted over the stop's footprint (crop + weed)
+    crop: float  # predicted crop share there
+    weed: float  # predicted weed share there
+    uncertainty: float  # mean 1 - softmax margin there
     miou: float
     segment_s: float  # wall time of the network call
     compute_s: float  # what the mission charged for it (see Compute), or the fixed --compute-time
     leg_flown_s: float
     leg_ruckig_s: float
     capture_speed_mps: float
+
+    @property
+    def summary(self) -> RegionSummary:
+        return RegionSummary(self.crop, self.weed, self.uncertainty)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,174 @@
+r"""The field-gain rule: descend where a closer look buys the most of the *field's* mIoU per second.
+
+The paper's rule prices the gain in per-image mIoU as a function of the vegetation ratio sigma.
+The field metric, however, rewards getting each class right where it is: a weed patch seen at
+3 cm/px loses most of its weed IoU, which is a large share of the whole field's weed class, while
+a bare region loses nothing. This rule predicts, per region, the rise of the field mIoU that a
+descent to h' buys, from what the h_max image shows, in two parts as the paper has two GPs:
+
+  reveal model R (online, no ground truth needed): how a descent by dh changes the predicted
+      class shares, R(x, dh) -> (dcrop, dweed) = shares at h' minus shares at h_max, where
+      x = (crop, weed, uncertainty) of the h_max image (a RegionSummary). Fitted offline on the
+      init field's regions at every level, and refitted after every descent of the mission with
+      the shares the descent revealed.
+  value model V (offline, from ground truth): the per-region-equivalent field gain z of a
+      descent as a function of what it reveals, (dcrop, dweed), fitted on the init field, where
+      z = n_regions x (field mIoU with that one region seen at h' - field mIoU all at h_max),
+      computed from the regions' confusion matrices (planner.initialisation). V reads only the
+      reveal, as the paper's I-GP reads only dsigma: the pixels a descent changes are the errors
+      it corrects, and what the mission learns about reveals (R) then moves every later gain.
+
+For the summary x just observed at h_max and each candidate h' < h_max:
+  reveal  (dc, dw), (sc, sw) = mean and standard deviation of R(x, h_max - h')
+  gain    G(h') = V(dc, dw)                         (beta = 0)
+          G(h') = max over the corners (dc +- beta sc, dw +- beta sw) and the mean of
+                  V_mean + beta V_std               (beta > 0: upper confidence bound, so a region
+                  unlike anything seen, where R and V are unsure, can be worth a look)
+  score   S(h') = G(h') - lambda T(h')
+  descend to argmax S (ties to the higher, cheaper h') iff S > 0 and G > min_gain.
+T(h') is the descent's extra mission time, or, for a region whose neighbour in the row is being
+descended at the same h' (chained descents, planner.route), the cheaper chained time. lambda is
+the slope of the lawnmower curve on the init field in the same units:
+  lambda = max(0, mean_regions z(h_min)) / dT_lm(h_min),
+dT_lm as for the paper's rule (extra time per h_max region of the whole-field lawnmower at
+h_min). A region with no vegetation predicted and a confident network gains ~0 and continues.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+from planner.decision import DEFAULT_MIN_GAIN, Decision
+from planner.gp import StandardisedGP, fit_gp_nd
+from planner.initialisation import InitialisationData
+from sim.core.summary import RegionSummary
+
+
+def reveal_rows(init: InitialisationData) -> tuple[np.ndarray, np.ndarray]:
+    """R's training set: inputs (crop, weed, uncertainty, dh), outputs (dcrop, dweed), per region and lower level."""
+    x, y = [], []
+    top = len(init.altitudes_m) - 1
+    for r in init.regions:
+        for k in range(top):
+            x.append((r.crop[top], r.weed[top], r.uncertainty[top], init.h_max - init.altitudes_m[k]))
+            y.append((r.crop[k] - r.crop[top], r.weed[k] - r.weed[top]))
+    return np.array(x, dtype=float).reshape(-1, 4), np.array(y, dtype=float).reshape(-1, 2)
+
+
+def value_rows(init: InitialisationData) -> tuple[np.ndarray, np.ndarray]:
+    """V's training set: inputs (dcrop, dweed), output the field gain z, for regions with ground truth."""
+    gains = init.field_gains()
+    x, z = [], []
+    top = len(init.altitudes_m) - 1
+    for i, r in enumerate(init.regions):
+        if not math.isfinite(r.miou[top]):
+            continue
+        for k in range(top):
+            x.append((r.crop[k] - r.crop[top], r.weed[k] - r.weed[top]))
+            z.append(gains[i, k])
+    return np.array(x, dtype=float).reshape(-1, 2), np.array(z, dtype=float)
+
+
+def field_gain_price(init: InitialisationData, lawnmower_extra_time_s: float) -> float:
+    """lambda (per-region-equivalent field mIoU per second): mean gain of the lowest level over its time."""
+    if not (lawnmower_extra_time_s > 0):
+        raise ValueError(f"field_gain_price: the lawnmower's extra time must be > 0 s, got {lawnmower_extra_time_s!r}")
+    gains = init.field_gains()[:, 0]
+    return max(0.0, float(np.mean(gains))) / float(lawnmower_extra_time_s)
+
+
+class FieldGainRule:
+    """The rule of the module docstring; R is refitted after every descent unless frozen."""
+
+    def __init__(
+        self,
+        init: InitialisationData,
+        candidate_altitudes: Sequence[float],
+        descent_time_s: Callable[[float], float],
+        time_price_per_s: float,
+        *,
+        chained_time_s: Callable[[float], float] | None = None,
+        frozen: bool = False,
+        ucb_beta: float = 0.0,
+        min_gain: float = DEFAULT_MIN_GAIN,
+        random_state: int = 0,
+    ) -> None:
+        self.h_max = float(init.h_max)
+        cands = sorted(float(h) for h in candidate_altitudes)
+        if not cands or any(not (0 < h < self.h_max) for h in cands):
+            raise ValueError(f"candidate_altitudes must be non-empty and in (0, h_max={self.h_max}), got {list(candidate_altitudes)}")
+        if not (math.isfinite(time_price_per_s) and time_price_per_s >= 0):
+            raise ValueError(f"time_price_per_s must be a finite value >= 0, got {time_price_per_s!r}")
+        if not (math.isfinite(ucb_beta) and ucb_beta >= 0):
+            raise ValueError(f"ucb_beta must be a finite value >= 0, got {ucb_beta!r}")
+        self.candidates = tuple(cands)
+        self.time_price_per_s = float(time_price_per_s)
+        self.frozen = bool(frozen)
+        self.ucb_beta = float(ucb_beta)
+        self.min_gain = float(min_gain)
+        self.random_state = int(random_state)
+        self.times_s = np.array([float(descent_time_s(h)) for h in self.candidates])
+        self.chained_times_s = (np.array([float(chained_time_s(h)) for h in self.candidates])
+                                if chained_time_s is not None else self.times_s)
+        for name, t in (("descent_time_s", self.times_s), ("chained_time_s", self.chained_times_s)):
+            if not np.all(np.isfinite(t)) or np.any(t < 0):
+                raise ValueError(f"{name} must give finite times >= 0 s, got {t.tolist()}")
+        self._rx, self._ry = reveal_rows(init)
+        vx, vz = value_rows(init)
+        if len(self._rx) == 0 or len(vz) == 0:
+            raise ValueError("the field-gain rule needs initialisation data with regions and ground truth")
+        self._value = fit_gp_nd(vx, vz, random_state=random_state)
+        self.n_online = 0
+        self._fit_reveal(kernels=None)
+
+    def _fit_reveal(self, kernels) -> None:
+        scaling = None if kernels is None else (self._reveal[0].mean, self._reveal[0].scale)
+        self._reveal: list[StandardisedGP] = [
+            fit_gp_nd(self._rx, self._ry[:, j], random_state=self.random_state,
+                      kernel=None if kernels is None else kernels[j], standardise=scaling)
+            for j in range(2)
+        ]
+
+    # ----------------------------------------------------------------- deciding
+    def gains(self, summary: RegionSummary) -> np.ndarray:
+        """G(h') for every candidate (ascending altitude)."""
+        x = np.array([[summary.crop, summary.weed, summary.uncertainty, self.h_max - h] for h in self.candidates])
+        (dc, sc), (dw, sw) = (gp.predict(x) for gp in self._reveal)
+        beta = self.ucb_beta
+        corners = [(0.0, 0.0)] if beta == 0 else [(0.0, 0.0), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+        best = np.full(len(self.candidates), -np.inf)
+        for a, b in corners:
+            v = np.stack([dc + a * beta * sc, dw + b * beta * sw], axis=1)
+            m, s = self._value.predict(v)
+            best = np.maximum(best, m + beta * s)
+        return best
+
+    def decide(self, summary: RegionSummary, h_max: float, chained_altitude: float | None = None) -> Decision:
+        if abs(h_max - self.h_max) > 1e-6 * max(1.0, self.h_max):
+            raise ValueError(f"h_max {h_max!r} m differs from the rule's h_max {self.h_max!r} m")
+        g = self.gains(summary)
+        times = np.where([chained_altitude is not None and abs(h - chained_altitude) < 1e-6 for h in self.candidates],
+                         self.chained_times_s, self.times_s)
+        scores = g - self.time_price_per_s * times
+        best = max(reversed(range(len(self.candidates))), key=lambda k: (scores[k], self.candidates[k]))
+        details = {"crop": summary.crop, "weed": summary.weed, "uncertainty": summary.uncertainty,
+                   "candidates_m": list(self.candidates), "gain": g.tolist(), "time_s": times.tolist(),
+                   "score": scores.tolist(), "time_price_per_s": self.time_price_per_s}
+        if scores[best] > 0.0 and g[best] > self.min_gain:
+            return Decision(True, self.candidates[best], {**details, "reason": "field gain worth its time"})
+        return Decision(False, None, {**details, "reason": "field gain not worth its time"})
+
+    # ----------------------------------------------------------------- learning
+    def observe_descent(self, at_hmax: RegionSummary, at_hprime: RegionSummary, h_max: float, h_prime: float) -> bool:
+        """Add what the descent revealed to R and refit it (warm start); False when frozen."""
+        if not (0 < h_prime < h_max):
+            raise ValueError(f"need 0 < h_prime < h_max, got h_prime={h_prime!r}, h_max={h_max!r}")
+        if self.frozen:
+            return False
+        self._rx = np.vstack([self._rx, [at_hmax.crop, at_hmax.weed, at_hmax.uncertainty, h_max - h_prime]])
+        self._ry = np.vstack([self._ry, [at_hprime.crop - at_hmax.crop, at_hprime.weed - at_hmax.weed]])
+        self.n_online += 1
+        self._fit_reveal(kernels=[gp.kernel_ for gp in self._reveal])
+        return True
