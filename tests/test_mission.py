@@ -216,8 +216,39 @@ def test_tiny_mission_end_to_end(tmp_path, strategy):
     assert res["physics_steps"] * (1 / 240) == pytest.approx(t["total"], abs=0.01)
     if strategy == "lawnmower":
         assert list(res["images_per_gsd"]) == ["3.00"]
-    for name in ("trajectory.png", "map.png", "telemetry.npz", "telemetry.csv"):
+    for name in ("trajectory.png", "map.png", "map.npz", "telemetry.npz", "telemetry.csv"):
         assert (out / name).stat().st_size > 0
+    coverage = [row for row in res["per_image"] if row["kind"] == "coverage"]
+    if strategy == "lawnmower":
+        assert all("decision" not in row for row in coverage)
+    else:  # every coverage image says what was decided there and why
+        assert all(isinstance(row["decision"]["descend"], bool) and row["decision"]["reason"] for row in coverage)
+
+
+@pytest.mark.slow
+def test_a_shipped_initialisation_is_used_when_the_cache_lacks_it(tmp_path, monkeypatch):
+    import shutil
+
+    from perception.inference import Segmenter
+    from perception.weights import weights_for_bands
+    from planner.altitudes import altitude_levels
+    from sim.core.camera import CameraModel
+    from sim.mission import offline_init
+    from sim.world.field_io import resolve_field
+
+    field = resolve_field("synthetic:4:16x10", cache_dir=tmp_path / "fields")
+    levels = altitude_levels(CameraModel(), (1.0, 2.0, 3.0))
+    segmenter = Segmenter(weights_for_bands(field.bands))
+    first, cached = offline_init.initialisation_data(field, levels, segmenter, cache_dir=tmp_path / "a")
+    assert not cached
+    (entry,) = (tmp_path / "a" / "init").iterdir()
+    shipped = tmp_path / "assets"
+    shipped.mkdir()
+    shutil.copy(entry, shipped / offline_init.shipped_name(field, entry.stem.rsplit("-", 1)[1]))
+    monkeypatch.setattr(offline_init, "assets_dir", lambda: shipped)
+    again, cached = offline_init.initialisation_data(field, levels, segmenter, cache_dir=tmp_path / "b")
+    assert cached and again.to_json() == first.to_json()
+    assert not (tmp_path / "b" / "init").exists()  # read from the assets, nothing computed or written
 
 
 def test_map_scores_in_a_region_only_count_its_cells():

@@ -228,7 +228,7 @@ def builtin_protocols() -> dict[str, Protocol]:
         }, "built-in protocol weedmap"),
         "default": protocol_from_dict({
             "name": "default",
-            "pairs": [{"test": "synthetic:0", "init": "synthetic:1:30x20"}],
+            "pairs": [{"test": "synthetic:0", "init": "synthetic:1"}],
         }, "built-in protocol default"),
     }
 

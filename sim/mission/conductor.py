@@ -41,6 +41,18 @@ from sim.world.world import World
 FLIGHT_STAGE = "during the flight"
 
 
+def decision_row(decision) -> dict:
+    """A decision as results.json keeps it: descend, the altitude and the rule's reasons (gains, prices)."""
+    def plain(v):
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, (np.floating, np.integer)):
+            return v.item()
+        return v
+    return {"descend": decision.descend, "altitude_m": decision.altitude_m,
+            **{k: plain(v) for k, v in decision.details.items()}}
+
+
 class MissionObserver(Protocol):
     """Receives the mission as it happens (the video recorder is one)."""
 
@@ -65,6 +77,7 @@ class _Rig:
     field_map: FieldMap
     h_max: float
     images: list[ImageRecord] = dataclass_field(default_factory=list)
+    decisions: dict[int, dict] = dataclass_field(default_factory=dict)  # image index -> decision and its reasons
     descents: list[DescentRecord] = dataclass_field(default_factory=list)
     clock: StageClock = dataclass_field(default_factory=StageClock)
     first_waypoint_s: float | None = None  # process age when the first waypoint was reached
@@ -117,7 +130,7 @@ class Mission:
             legs=list(rig.flight.legs), field_map=rig.field_map, flight=rig.flight, renderer=renderer,
             init=rig.init_info, wall_s=time.perf_counter() - wall0,
             scores=score_map(rig.field_map, rig.field, self.config.eval_region_m), stage_wall_s=rig.clock.totals(),
-            first_waypoint_s=rig.first_waypoint_s,
+            first_waypoint_s=rig.first_waypoint_s, decisions=rig.decisions,
         )
 
     # ------------------------------------------------------------------ the stages
@@ -253,6 +266,7 @@ class Mission:
         """Descend or continue at a coverage stop; learn at a descent's last stop. False: nothing to decide."""
         if stop.kind == COVERAGE:
             decision = rig.strategy.decide(record.summary, rig.h_max, rig.route.chain_context(stop))
+            rig.decisions[record.index] = decision_row(decision)
             if decision.descend:
                 rig.route.descend(stop, decision.altitude_m, record.index, record.sigma)
             return True

@@ -23,7 +23,7 @@ from sim.flight.trajectory import TrajectoryLimits
 from sim.flight.wind import WindParams
 from sim.world.field_io import MAX_SEED
 
-DEFAULT_INIT_FIELD_SPEC = "synthetic:1:30x20"
+DEFAULT_INIT_FIELD_SPEC = "synthetic:1"
 NOMINAL_COMPUTE_S = 0.1
 """Per-image compute time assumed when pricing a descent under --compute-time measured."""
 MAX_WIND_MPS = 30.0

@@ -5,7 +5,10 @@ For every h_max region of the init field the camera is placed (nothing is flown:
 before the mission, on another field) at the region's waypoint and at every waypoint of the
 descent plan at each lower level; the images are rendered by the same World and segmented by
 the same network as in the mission, and each level's (sigma, mIoU) over the region goes to
-planner.initialisation.  The result is cached per (init field, weights, camera, levels).
+planner.initialisation.  The result is cached per (init field, weights, camera, levels,
+renderer); the default init field's data for the shipped weights is also shipped in assets/
+(a cold default run need not compute it), found by the same key and rewritten by
+`python -m sim.mission.offline_init`.
 The strategy's price of time comes from the same data (see planner.strategies.make_strategy),
 with descents and lawnmowers priced by planner.timing on the flight's own leg durations.
 """
@@ -32,6 +35,7 @@ from sim.core.geometry import Rect
 from sim.core.io import array_digest, atomic_path, content_key, file_digest
 from sim.core.io import cache_dir as core_cache_dir
 from sim.core.pose import Pose
+from sim.core.resources import assets_dir
 from sim.flight.simulator import CAPTURE_TOLERANCE_M
 from sim.flight.trajectory import Leg, TrajectoryLimits
 from sim.mission.config import NOMINAL_COMPUTE_S, MissionConfig
@@ -86,6 +90,18 @@ class RegionObserver:
         return Seen(obs.summary, obs.miou, tuple(int(v) for v in obs.confusion.ravel()))
 
 
+def shipped_name(field: Field, key: str) -> str:
+    """File name of a shipped initialisation in assets/ (no characters a file system may refuse)."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in field.name)
+    return f"init-{safe}-{key}.json"
+
+
+def init_key(field: Field, segmenter: Segmenter, levels: AltitudeLevels, world: World) -> tuple[str, str]:
+    """(weights id, cache key) of the initialisation of `field` seen through `world`."""
+    weights_id = file_digest(segmenter.weights_path) if segmenter.weights_path else "in-memory"
+    return weights_id, cache_key(field, weights_id, levels.camera, levels, world.render_id)
+
+
 def initialisation_data(
     field: Field,
     levels: AltitudeLevels,
@@ -94,20 +110,21 @@ def initialisation_data(
     cache_dir: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[InitialisationData, bool]:
-    """(data, from_cache): the O and I sets of `field`, computed once and cached on disk."""
+    """(data, from_cache): the O and I sets of `field`, computed once and cached on disk (or shipped)."""
     check_has_ground_truth(field, "init field")
-    weights_id = file_digest(segmenter.weights_path) if segmenter.weights_path else "in-memory"
     camera = levels.camera
     plan = coverage_plan(camera, field.data_mask, levels.h_max, margin_m=CAPTURE_TOLERANCE_M)
     world = World(field, renderer=renderer, cache_dir=cache_dir)
-    key = cache_key(field, weights_id, camera, levels, world.render_id)
+    weights_id, key = init_key(field, segmenter, levels, world)
     cache_file = core_cache_dir(cache_dir) / "init" / f"{field.name}-{key}.json"
     with world:
-        if cache_file.is_file():
-            try:
-                return InitialisationData.load(cache_file), True
-            except ValueError:
-                cache_file.unlink()  # stale or corrupt cache entry: recompute
+        for source in (cache_file, assets_dir() / shipped_name(field, key)):
+            if source.is_file():
+                try:
+                    return InitialisationData.load(source), True
+                except ValueError:
+                    if source == cache_file:
+                        cache_file.unlink()  # stale or corrupt cache entry: recompute
         observer = RegionObserver(world, segmenter, camera, [footprint_rect(camera, w) for w in plan])
         data = initialise(levels, plan, observer, field.rect, field.data_mask,
                           meta={"init_field": field.name, "weights_sha256": weights_id, "images": 0},
@@ -160,3 +177,35 @@ def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Fi
                                     for k, g in enumerate(levels.gsd_cm)},
             "wall_s": round(time.perf_counter() - t0, 3)}
     return strategy, info
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write the default init field's data for the shipped weights into assets/ (for each renderer)."""
+    import argparse
+
+    from perception.weights import weights_for_bands
+    from planner.altitudes import altitude_levels
+    from sim.mission.config import DEFAULT_GSD_LEVELS_CM, DEFAULT_INIT_FIELD_SPEC
+    from sim.world.field_io import resolve_field
+
+    ap = argparse.ArgumentParser(prog="python -m sim.mission.offline_init", description=main.__doc__)
+    ap.add_argument("--init-field", default=DEFAULT_INIT_FIELD_SPEC)
+    ap.add_argument("--renderers", default="egl,tiny", help="comma separated (default egl,tiny)")
+    ap.add_argument("--out", type=Path, default=assets_dir(), help="folder to write to (default: the assets)")
+    args = ap.parse_args(argv)
+    field = resolve_field(args.init_field)
+    levels = altitude_levels(CameraModel(), DEFAULT_GSD_LEVELS_CM)
+    segmenter = Segmenter(weights_for_bands(field.bands))
+    for renderer in args.renderers.split(","):
+        data, _ = initialisation_data(field, levels, segmenter, renderer=renderer)
+        with World(field, renderer=renderer) as world:
+            _, key = init_key(field, segmenter, levels, world)
+        target = args.out / shipped_name(field, key)
+        with atomic_path(target) as tmp:
+            tmp.write_text(data.to_json())
+        print(f"wrote {target} ({renderer}, {len(data.regions)} regions)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

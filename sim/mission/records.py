@@ -70,6 +70,7 @@ class MissionResult:
     scores: dict = dataclass_field(default_factory=dict)
     stage_wall_s: dict = dataclass_field(default_factory=dict)
     first_waypoint_s: float | None = None  # wall seconds from process start to the first waypoint
+    decisions: dict = dataclass_field(default_factory=dict)  # image index -> what the strategy decided there and why
 
 
 class StageClock:

@@ -2,7 +2,7 @@
 telemetry.
 
 The output folder (--out) is written as a whole: every output (results.json, trajectory.png,
-map.png, telemetry.npz, telemetry.csv, and a video whose path lies inside the folder) goes into a
+map.png, map.npz, telemetry.npz, telemetry.csv, and a video whose path lies inside the folder) goes into a
 temporary sibling folder, which is renamed into place only when it is complete, replacing the
 previous run's folder then (sim.core.io.atomic_dir). An error or an interrupt (Ctrl-C, SIGTERM)
 before that removes the temporary folder and leaves the old one as it was. So a folder named by
@@ -34,7 +34,7 @@ from sim.mission.plots import plot_map, plot_trajectory
 from sim.mission.records import ImageRecord, MissionResult, images_per_gsd
 
 RESULTS_FILE = "results.json"
-OUTPUT_FILES = (RESULTS_FILE, "trajectory.png", "map.png", "telemetry.npz", "telemetry.csv")
+OUTPUT_FILES = (RESULTS_FILE, "trajectory.png", "map.png", "map.npz", "telemetry.npz", "telemetry.csv")
 """What write_outputs puts in the output folder (a video inside it comes on top)."""
 
 
@@ -101,7 +101,8 @@ def results_dict(result: MissionResult) -> dict:
         "wall_per_stage_s": result.stage_wall_s,
         "first_waypoint_s": result.first_waypoint_s,
         "machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
-        "per_image": [image_row(r) for r in result.images],
+        "per_image": [{**image_row(r), **({"decision": result.decisions[r.index]} if r.index in result.decisions else {})}
+                      for r in result.images],
     }
 
 
@@ -180,6 +181,7 @@ def write_output_files(result: MissionResult, out: Path) -> Path:
     fmap = result.field_map
     shown = [label_thumbnail(labels, 1600, 1600)[0] for labels in (fmap.display_labels(), fmap.ground_truth(result.field.labels))]
     plot_map(out / "map.png", *shown, title, (result.field.width_m, result.field.height_m))
+    np.savez_compressed(out / "map.npz", fused=shown[0], truth=shown[1])  # the same thumbnails, for sweep figures
     flight.telemetry.save_npz(out / "telemetry.npz")
     flight.telemetry.save_csv(out / "telemetry.csv")
     path = out / RESULTS_FILE

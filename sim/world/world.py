@@ -55,9 +55,8 @@ class World:
     @property
     def render_id(self) -> str:
         """What the images depend on besides field, camera and pose: the renderer and its texture
-        method.  Caches of rendered results should key on this rather than on `renderer` (the
-        offline initialisation's cache keys on `renderer`, so entries for "tiny" written before the
-        EGL-matching textures still read as valid)."""
+        method.  Caches of rendered results (the offline initialisation's) key on this rather than
+        on `renderer`, so a change of texture method never reads an old entry as valid."""
         rid = self.renderer if self.ground.lod else f"{self.renderer}:full-resolution"
         return f"{rid}:egl-filter-1" if self.ground.nearest_sampling else rid
 
