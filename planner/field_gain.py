@@ -1,10 +1,11 @@
-r"""The field-gain rule: descend where a closer look buys the most of the *field's* mIoU per second.
+r"""The field-gain rule: descend where a closer look buys more of the *field's* mIoU per second
+than the lawnmower would.
 
 The paper's rule prices the gain in per-image mIoU as a function of the vegetation ratio sigma.
 The field metric, however, rewards getting each class right where it is: a weed patch seen at
 3 cm/px loses most of its weed IoU, which is a large share of the whole field's weed class, while
 a bare region loses nothing. This rule predicts, per region, the rise of the field mIoU that a
-descent to h' buys, from what the h_max image shows, in two parts as the paper has two GPs:
+descent to h' buys, from what the h_max image shows, with two models as the paper has two GPs:
 
   reveal model R (online, no ground truth needed): how a descent by dh changes the predicted
       class shares, R(x, dh) -> (dcrop, dweed) = shares at h' minus shares at h_max, where
@@ -12,15 +13,23 @@ descent to h' buys, from what the h_max image shows, in two parts as the paper h
       init field's regions at every level, and refitted after every descent of the mission with
       the shares the descent revealed.
   value model V (offline, from ground truth): the per-region-equivalent field gain z of a
-      descent as a function of what it reveals, (dcrop, dweed), fitted on the init field, where
-      z = n_regions x (field mIoU with that one region seen at h' - field mIoU all at h_max),
-      computed from the regions' confusion matrices (planner.initialisation). V reads only the
-      reveal, as the paper's I-GP reads only dsigma: the pixels a descent changes are the errors
-      it corrects, and what the mission learns about reveals (R) then moves every later gain.
+      descent, V(x, dh, dcrop, dweed) -> z, fitted on the init field's regions and lower levels
+      with the reveal each one showed. V reads the h_max summary itself (the gain is mostly in
+      how much vegetation there is and how unsure the network is of it: the reveal alone is a
+      poor predictor, misclassifications cancel in the shares) and the reveal, which at decision
+      time is R's prediction, so what the mission learns about reveals still moves later gains.
+      Kernel: anisotropic RBF plus a linear term on standardised inputs, so a region beyond the
+      init field's range (more weed, a less sure network) extrapolates the trend, not the mean.
+
+The gain z: z = n_regions x (field mIoU with that one region seen at h' - field mIoU with all at
+h_max), from the regions' confusion matrices, each rescaled to the region's ground area
+(InitialisationData.field_gains). z is nearly additive (on synthetic:1 the mean single-region gain
+is within ~15 % of the gain of seeing every region at h') and it matches flown missions (six
+descents on synthetic:2: +0.022 predicted, +0.026 flown).
 
 For the summary x just observed at h_max and each candidate h' < h_max:
   reveal  (dc, dw), (sc, sw) = mean and standard deviation of R(x, h_max - h')
-  gain    G(h') = V(dc, dw)                         (beta = 0)
+  gain    G(h') = V(x, dh, dc, dw)                  (beta = 0)
           G(h') = max over the corners (dc +- beta sc, dw +- beta sw) and the mean of
                   V_mean + beta V_std               (beta > 0: upper confidence bound, so a region
                   unlike anything seen, where R and V are unsure, can be worth a look)
@@ -28,10 +37,15 @@ For the summary x just observed at h_max and each candidate h' < h_max:
   descend to argmax S (ties to the higher, cheaper h') iff S > 0 and G > min_gain.
 T(h') is the descent's extra mission time, or, for a region whose neighbour in the row is being
 descended at the same h' (chained descents, planner.route), the cheaper chained time. lambda is
-the slope of the lawnmower curve on the init field in the same units:
-  lambda = max(0, mean_regions z(h_min)) / dT_lm(h_min),
-dT_lm as for the paper's rule (extra time per h_max region of the whole-field lawnmower at
-h_min). A region with no vegetation predicted and a confident network gains ~0 and continues.
+the slope of the init field's lawnmower curve where it leaves h_max, in the same units: the
+steepest chord from h_max to a lower level h_k,
+  lambda = max(0, max_k dF_lm(h_k) / dT_lm(h_k)),
+dF_lm(h_k) the rise of the init field's mIoU when every region is seen at h_k (the same rescaled
+confusions) and dT_lm(h_k) the extra time per h_max region of the whole-field lawnmower at h_k.
+A descent is then taken only when it buys field mIoU faster than flying the whole field lower
+would, i.e. when it moves the mission above the lawnmower curve. (A descent flies down and back
+up for one region; the lawnmower spreads that over the field, so only regions with much more
+than the mean gain clear this price.) A bare region with a confident network gains ~0 and continues.
 """
 from __future__ import annotations
 
@@ -58,7 +72,8 @@ def reveal_rows(init: InitialisationData) -> tuple[np.ndarray, np.ndarray]:
 
 
 def value_rows(init: InitialisationData) -> tuple[np.ndarray, np.ndarray]:
-    """V's training set: inputs (dcrop, dweed), output the field gain z, for regions with ground truth."""
+    """V's training set: inputs (crop, weed, uncertainty, dh, dcrop, dweed), output the field gain z
+    (InitialisationData.field_gains), per region with ground truth and lower level."""
     gains = init.field_gains()
     x, z = [], []
     top = len(init.altitudes_m) - 1
@@ -66,17 +81,32 @@ def value_rows(init: InitialisationData) -> tuple[np.ndarray, np.ndarray]:
         if not math.isfinite(r.miou[top]):
             continue
         for k in range(top):
-            x.append((r.crop[k] - r.crop[top], r.weed[k] - r.weed[top]))
+            x.append((r.crop[top], r.weed[top], r.uncertainty[top], init.h_max - init.altitudes_m[k],
+                      r.crop[k] - r.crop[top], r.weed[k] - r.weed[top]))
             z.append(gains[i, k])
-    return np.array(x, dtype=float).reshape(-1, 2), np.array(z, dtype=float)
+    return np.array(x, dtype=float).reshape(-1, 6), np.array(z, dtype=float)
 
 
-def field_gain_price(init: InitialisationData, lawnmower_extra_time_s: float) -> float:
-    """lambda (per-region-equivalent field mIoU per second): mean gain of the lowest level over its time."""
-    if not (lawnmower_extra_time_s > 0):
-        raise ValueError(f"field_gain_price: the lawnmower's extra time must be > 0 s, got {lawnmower_extra_time_s!r}")
-    gains = init.field_gains()[:, 0]
-    return max(0.0, float(np.mean(gains))) / float(lawnmower_extra_time_s)
+def field_gain_price(init: InitialisationData, lawnmower_extra_time_s: Callable[[float], float]) -> float:
+    """lambda (per-region-equivalent field mIoU per second): the steepest chord of the init field's
+    lawnmower curve from h_max, max over lower levels h_k of init.lawnmower_gains() / lawnmower_extra_time_s(h_k)
+    (the extra time per h_max region of covering the init field at h_k instead of h_max); >= 0."""
+    gains = init.lawnmower_gains()
+    slopes = []
+    for k, h in enumerate(init.altitudes_m[:-1]):
+        t = float(lawnmower_extra_time_s(h))
+        if not (t > 0):
+            raise ValueError(f"field_gain_price: the lawnmower's extra time at {h} m must be > 0 s, got {t!r}")
+        slopes.append(gains[k] / t)
+    return max(0.0, max(slopes)) if slopes and all(math.isfinite(s) for s in slopes) else 0.0
+
+
+def value_kernel(d: int):
+    """V's kernel on d standardised inputs: anisotropic RBF plus a linear term, plus noise."""
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, WhiteKernel
+
+    return (ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(d), (1e-2, 1e2))
+            + ConstantKernel(0.1, (1e-4, 1e2)) * DotProduct(1.0, (1e-3, 1e2)) + WhiteKernel(0.1, (1e-6, 1e1)))
 
 
 class FieldGainRule:
@@ -119,7 +149,7 @@ class FieldGainRule:
         vx, vz = value_rows(init)
         if len(self._rx) == 0 or len(vz) == 0:
             raise ValueError("the field-gain rule needs initialisation data with regions and ground truth")
-        self._value = fit_gp_nd(vx, vz, random_state=random_state)
+        self._value = fit_gp_nd(vx, vz, random_state=random_state, kernel=value_kernel(vx.shape[1]))
         self.n_online = 0
         self._fit_reveal(kernels=None)
 
@@ -140,7 +170,7 @@ class FieldGainRule:
         corners = [(0.0, 0.0)] if beta == 0 else [(0.0, 0.0), (1, 1), (1, -1), (-1, 1), (-1, -1)]
         best = np.full(len(self.candidates), -np.inf)
         for a, b in corners:
-            v = np.stack([dc + a * beta * sc, dw + b * beta * sw], axis=1)
+            v = np.column_stack([x, dc + a * beta * sc, dw + b * beta * sw])
             m, s = self._value.predict(v)
             best = np.maximum(best, m + beta * s)
         return best

@@ -12,7 +12,12 @@ From those records come the paper's O and I rows and, for the field-gain rule, t
 gain of each descent: how much the whole init field's mIoU rises when that one region is seen at
 h' instead of h_max (the other regions staying at h_max), computed from the regions' confusion
 matrices and multiplied by the number of regions, so that a "per region equivalent" gain does not
-depend on the size of the field.
+depend on the size of the field. Each region's matrix at a level is rescaled to its pixel count at
+h_max (region_confusions): the fused map keeps one label per map cell, so a region weighs its
+ground area whatever GSD it was seen at. Unscaled, a region seen at 1 cm/px would count 9 times its
+3 cm/px weight, which inflated the gains several-fold and made them look strongly non-additive;
+rescaled, the mean single-region gain is within ~15 % of the gain of seeing every region lower
+(the lawnmower's, lawnmower_gains), and the gain of flown descents is predicted within ~20 %.
 
 An mIoU may be NaN (a region without labelled pixels); such a region still gives O rows but no
 I rows and no field gains.
@@ -121,22 +126,35 @@ class InitialisationData:
     def has_confusions(self) -> bool:
         return bool(self.regions) and all(len(r.confusion) == len(self.altitudes_m) for r in self.regions)
 
-    def field_gains(self) -> np.ndarray:
-        """n_regions x levels: per-region-equivalent field gain of seeing each region at each level
-        instead of h_max (0 at h_max; see the module docstring)."""
+    def region_confusions(self) -> np.ndarray:
+        """n_regions x levels x C x (C + 1): each region's confusion at each level, rescaled to its
+        pixel count at h_max (every region weighs its ground area, as in the fused map)."""
         if not self.has_confusions:
             raise ValueError("initialisation data has no per-region confusion matrices (format 1 or no ground truth)")
         c = NUM_CLASSES
-        conf = np.array([[np.reshape(m, (c, c + 1)) for m in r.confusion] for r in self.regions], dtype=np.int64)
-        top = len(self.altitudes_m) - 1
+        conf = np.array([[np.reshape(m, (c, c + 1)) for m in r.confusion] for r in self.regions], dtype=float)
+        pixels = conf.sum(axis=(2, 3))  # n x levels
+        scale = np.divide(pixels[:, -1:], pixels, out=np.zeros_like(pixels), where=pixels > 0)
+        return conf * scale[:, :, None, None]
+
+    def field_gains(self) -> np.ndarray:
+        """n_regions x levels: per-region-equivalent field gain of seeing each region at each level
+        instead of h_max (0 at h_max; see the module docstring)."""
+        conf = self.region_confusions()
+        n, top = len(self.regions), len(self.altitudes_m) - 1
         base = conf[:, top].sum(axis=0)
         base_miou = field_miou(base)
-        n = len(self.regions)
         gains = np.zeros((n, len(self.altitudes_m)))
         for i in range(n):
             for k in range(top):
                 gains[i, k] = n * (field_miou(base - conf[i, top] + conf[i, k]) - base_miou)
         return gains
+
+    def lawnmower_gains(self) -> np.ndarray:
+        """Per level: the rise of the field mIoU when every region is seen at that level instead of h_max."""
+        conf = self.region_confusions().sum(axis=0)
+        top = len(self.altitudes_m) - 1
+        return np.array([field_miou(conf[k]) - field_miou(conf[top]) for k in range(len(self.altitudes_m))])
 
     def to_json(self) -> str:
         payload = {

@@ -216,10 +216,11 @@ def make_strategy(
     lawnmower_extra_time_s(h) (the extra mission time per h_max region of flying the whole field
     at h instead of h_max), price_scale times the slope of the init data's lawnmower curve in the
     rule's own units: for the paper's rule and the linear one the mean region mIoU gain of the
-    lowest level over h_max, for the field-gain rule the mean per-region-equivalent field gain
-    (planner.field_gain), each divided by lawnmower_extra_time_s(h_min); else (paper's rule
-    only) price_scale * planner.decision.field_time_price of the next level below h_max per
-    second of its descent. rule_kwargs go to the rule (min_gain, random_state, ...).
+    lowest level over h_max divided by lawnmower_extra_time_s(h_min); for the field-gain rule the
+    steepest chord of the init field's lawnmower curve from h_max, the field mIoU gain of a lower
+    level over lawnmower_extra_time_s of that level (planner.field_gain.field_gain_price); else
+    (paper's rule only) price_scale * planner.decision.field_time_price of the next level below
+    h_max per second of its descent. rule_kwargs go to the rule (min_gain, random_state, ...).
     """
     variant = variant_of(name)
     key = name.strip().lower().replace("_", "-")
@@ -243,7 +244,7 @@ def make_strategy(
         if time_price_per_s is None:
             if lawnmower_extra_time_s is None:
                 raise ValueError(f"strategy {key!r} prices time by the lawnmower curve and needs lawnmower_extra_time_s")
-            time_price_per_s = price_scale * field_gain_price(init_data, float(lawnmower_extra_time_s(levels.h_min)))
+            time_price_per_s = price_scale * field_gain_price(init_data, lambda h: float(lawnmower_extra_time_s(h)))
         rule_kwargs = {k: v for k, v in rule_kwargs.items() if k in ("min_gain", "random_state")}
         return FieldGainStrategy(FieldGainRule(init_data, candidates, lambda h: times[h], time_price_per_s,
                                                chained_time_s=chained, frozen=variant.frozen,

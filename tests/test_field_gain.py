@@ -7,7 +7,12 @@ import pytest
 from planner.altitudes import altitude_levels
 from planner.coverage import field_lawnmower
 from planner.decision import Decision
-from planner.field_gain import FieldGainRule, field_gain_price, reveal_rows, value_rows
+from planner.field_gain import (
+    FieldGainRule,
+    field_gain_price,
+    reveal_rows,
+    value_rows,
+)
 from planner.initialisation import InitialisationData, RegionRecord, Seen, field_miou, initialise
 from planner.strategies import FieldGainStrategy, make_strategy
 from sim.core.camera import CameraModel
@@ -52,6 +57,11 @@ def descent_time(h):
     return 15.0 + 400.0 / h
 
 
+def lawnmower_extra(h):
+    """Extra time per h_max region of a whole-field lawnmower at h: images grow as (h_max / h)^2."""
+    return 40.0 * ((LEVELS.h_max / h) ** 2 - 1.0)
+
+
 @pytest.fixture(scope="module")
 def init_data() -> InitialisationData:
     return initialise(LEVELS, PLAN, FieldFake(), Rect(0.0, 0.0, W, H))
@@ -59,7 +69,7 @@ def init_data() -> InitialisationData:
 
 def rule(init, price=None, **kw) -> FieldGainRule:
     if price is None:
-        price = field_gain_price(init, 60.0)
+        price = field_gain_price(init, lawnmower_extra)
     return FieldGainRule(init, CANDIDATES, descent_time, price, **kw)
 
 
@@ -85,9 +95,9 @@ def test_training_rows_and_price(init_data):
     rx, ry = reveal_rows(init_data)
     vx, vz = value_rows(init_data)
     n = len(init_data.regions) * (len(LEVELS) - 1)
-    assert rx.shape == (n, 4) and ry.shape == (n, 2) and vx.shape == (n, 2) and vz.shape == (n,)
+    assert rx.shape == (n, 4) and ry.shape == (n, 2) and vx.shape == (n, 6) and vz.shape == (n,)
     assert ry[:, 1].mean() > 0  # the fake network finds more weed lower down
-    assert field_gain_price(init_data, 60.0) > 0
+    assert field_gain_price(init_data, lawnmower_extra) > 0
 
 
 def test_weedy_regions_descend_and_bare_ones_continue(init_data):
@@ -126,7 +136,7 @@ def test_ucb_explores_a_novel_region_but_not_a_familiar_bare_one(init_data):
     a look under the upper confidence bound; a bare region like the init field's is not."""
     novel = RegionSummary(crop=0.0, weed=0.45, uncertainty=0.9)
     familiar_bare = RegionSummary(crop=0.011, weed=0.002, uncertainty=0.15)
-    price = field_gain_price(init_data, 60.0)
+    price = field_gain_price(init_data, lawnmower_extra)
     plain, ucb = rule(init_data, price=price), rule(init_data, price=price, ucb_beta=1.0)
     assert ucb.decide(novel, LEVELS.h_max).descend
     assert max(ucb.gains(novel)) > max(plain.gains(novel))
@@ -134,7 +144,7 @@ def test_ucb_explores_a_novel_region_but_not_a_familiar_bare_one(init_data):
 
 
 def test_a_chained_descent_is_cheaper(init_data):
-    price = field_gain_price(init_data, 60.0)
+    price = field_gain_price(init_data, lawnmower_extra)
     r = FieldGainRule(init_data, CANDIDATES, descent_time, price, chained_time_s=lambda h: 0.3 * descent_time(h))
     x = RegionSummary(crop=0.2, weed=0.03, uncertainty=0.15)
     alone = r.decide(x, LEVELS.h_max)
@@ -144,7 +154,7 @@ def test_a_chained_descent_is_cheaper(init_data):
 
 
 def test_make_strategy_builds_the_field_variants(init_data):
-    kw = dict(levels=LEVELS, init_data=init_data, descent_time_s=descent_time, lawnmower_extra_time_s=lambda h: 60.0)
+    kw = dict(levels=LEVELS, init_data=init_data, descent_time_s=descent_time, lawnmower_extra_time_s=lawnmower_extra)
     s = make_strategy("adaptive-field", **kw)
     assert isinstance(s, FieldGainStrategy) and not s.rule.frozen and s.rule.ucb_beta == 0
     assert make_strategy("non-adaptive-field", **kw).rule.frozen
@@ -154,3 +164,45 @@ def test_make_strategy_builds_the_field_variants(init_data):
     chain = make_strategy("adaptive-field-chain", chained_time_s=lambda h: 10.0, **kw)
     assert chain.rule.chained_times_s.tolist() == [10.0] * len(CANDIDATES)
     assert isinstance(Seen(RegionSummary(0.1, 0.1), 0.5).summary, RegionSummary)
+
+
+def test_region_confusions_weigh_ground_area_not_image_pixels():
+    """A region seen at 1 cm/px has 9 times the pixels it has at 3 cm/px, but the same ground: its
+    confusion is rescaled to the h_max count, so seeing it lower does not weigh it 9 times."""
+    coarse = (90, 0, 0, 0, 0, 9, 0, 0, 0, 0, 1, 0)  # 100 px at h_max: weeds blur into soil
+    fine = tuple(9 * v for v in (90, 0, 0, 0, 0, 0, 0, 0, 0, 0, 10, 0))  # 900 px at h': all right
+    other = (80, 0, 10, 0, 0, 5, 0, 0, 0, 0, 5, 0)
+    regions = [RegionRecord(0, 0, 0, (5.5, 16.5), (0.1, 0.1), (1.0, 0.5), (0, 0), (0.1, 0.01), (0, 0.2), (fine, coarse)),
+               RegionRecord(1, 1, 0, (5.5, 16.5), (0.1, 0.1), (0.8, 0.8), (0, 0), (0.1, 0.1), (0, 0), (other, other))]
+    init = InitialisationData((1.0, 3.0), (5.5, 16.5), regions)
+    conf = init.region_confusions()
+    assert conf[0, 0].sum() == pytest.approx(100) and conf[0, 0] == pytest.approx(np.reshape(fine, (3, 4)) / 9)
+    base = np.reshape(coarse, (3, 4)) + np.reshape(other, (3, 4))
+    seen = np.reshape(fine, (3, 4)) / 9 + np.reshape(other, (3, 4))
+    assert init.field_gains()[0, 0] == pytest.approx(2 * (field_miou(seen) - field_miou(base)))
+    unscaled = np.reshape(fine, (3, 4)) + np.reshape(other, (3, 4))  # what counting image pixels would give
+    assert init.field_gains()[0, 0] < 2 * (field_miou(unscaled) - field_miou(base))
+
+
+def test_area_gains_are_nearly_additive(init_data):
+    """Seeing every region at h' gains about the sum of the single-region gains (per region equivalent:
+    their mean), so a per-descent gain can be compared with the lawnmower's."""
+    z, lm = init_data.field_gains(), init_data.lawnmower_gains()
+    assert lm[-1] == 0 and np.all(lm[:-1] > 0)
+    for k in range(len(LEVELS) - 1):
+        assert z[:, k].mean() == pytest.approx(lm[k], rel=0.15)
+
+
+def test_price_is_the_steepest_chord_of_the_lawnmower_curve(init_data):
+    lm = init_data.lawnmower_gains()
+    chords = [lm[k] / lawnmower_extra(h) for k, h in enumerate(LEVELS.altitudes_m[:-1])]
+    assert field_gain_price(init_data, lawnmower_extra) == pytest.approx(max(chords))
+    with pytest.raises(ValueError, match="extra time"):
+        field_gain_price(init_data, lambda h: 0.0)
+    # a descent that buys less field mIoU per second than the lawnmower is refused: the init
+    # field's mean region at every level, priced at the steepest chord with a descent that costs
+    # what the whole-field lawnmower costs per region at that level
+    r = FieldGainRule(init_data, CANDIDATES, lawnmower_extra, field_gain_price(init_data, lawnmower_extra))
+    top = len(LEVELS) - 1
+    mean = RegionSummary(*(float(np.mean([getattr(q, a)[top] for q in init_data.regions])) for a in ("crop", "weed", "uncertainty")))
+    assert max(r.decide(mean, LEVELS.h_max).details["score"]) < 0.01
