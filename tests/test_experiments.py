@@ -23,7 +23,10 @@ def test_protocol_files_json_and_toml(tmp_path):
     pj, pt = load_protocol(tmp_path / "p.json"), load_protocol(tmp_path / "p.toml")
     assert pj.name == "p" and pj.seeds == (0,) and pt.seeds == (0, 1)
     runs = pt.runs()
-    assert [r.name for r in runs] == ["lawnmower-3", "adaptive"] * 2
+    # calm air, exact state: the lawnmower has nothing random and flies with the first seed only
+    assert [(r.name, r.seed) for r in runs] == [("lawnmower-3", 0), ("adaptive", 0), ("adaptive", 1)]
+    windy = protocol_from_dict({**json.loads((tmp_path / "p.json").read_text()), "seeds": [0, 1], "wind_mps": 3.0}, "w")
+    assert [r.name for r in windy.runs()].count("lawnmower-3") == 2
     assert runs[1].options == (("price_scale", 0.5),) and runs[0].gsd_cm == 3.0 and runs[1].gsd_cm is None
     assert runs[1].run_dir == "synthetic_3_16x10/quadrotor/adaptive/seed0"
     assert get_protocol(str(tmp_path / "p.toml")).name == "p"

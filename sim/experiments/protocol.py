@@ -90,14 +90,22 @@ class Protocol:
     wind_mps: float = 0.0
     sensor_noise: str = "none"
 
+    @property
+    def lawnmower_is_deterministic(self) -> bool:
+        """Calm air and exact state: a lawnmower's seed changes nothing (it has no decision rule)."""
+        return self.wind_mps == 0 and self.sensor_noise == "none"
+
     def runs(self) -> list[RunSpec]:
-        """Every mission: per vehicle, pair and seed, the lawnmower at each GSD, then the other strategies."""
+        """Every mission: per vehicle, pair and seed, the lawnmower at each GSD, then the other
+        strategies. A deterministic lawnmower flies with the first seed only."""
         out = []
         lm_gsds = self.lawnmower_gsd_cm if self.lawnmower_gsd_cm is not None else self.levels_cm
         for vehicle in self.vehicles:
             for test, init in self.pairs:
                 for seed in self.seeds:
                     for strategy in self.strategies:
+                        if strategy == "lawnmower" and seed != self.seeds[0] and self.lawnmower_is_deterministic:
+                            continue
                         opts = tuple(sorted(self.options.get(strategy, {}).items()))
                         common = dict(test_field=test, init_field=init, seed=seed, levels_cm=self.levels_cm,
                                       compute_time_s=self.compute_time_s, vehicle=vehicle, renderer=self.renderer,
@@ -219,18 +227,22 @@ def load_protocol(path: str | Path) -> Protocol:
     return protocol_from_dict(data, str(path), path.stem)
 
 
+ALL_LAWNMOWERS_CM = [1.0, 1.5, 2.0, 2.5, 3.0]
+WEEDMAP_PAIRS = [{"test": "weedmap-003", "init": "weedmap-c"}, {"test": "weedmap-c", "init": "weedmap-003"}]
+DEFAULT_PAIRS = [{"test": "synthetic:0", "init": "synthetic:1"}]
+
+
 def builtin_protocols() -> dict[str, Protocol]:
-    """The paper's experiment on WeedMap, and the embedded default field."""
-    return {
-        "weedmap": protocol_from_dict({
-            "name": "weedmap",
-            "pairs": [{"test": "weedmap-003", "init": "weedmap-c"}, {"test": "weedmap-c", "init": "weedmap-003"}],
-        }, "built-in protocol weedmap"),
-        "default": protocol_from_dict({
-            "name": "default",
-            "pairs": [{"test": "synthetic:0", "init": "synthetic:1"}],
-        }, "built-in protocol default"),
+    """The paper's experiment on WeedMap and on the embedded default field, each also with h_max at
+    2 cm/px ("-h2": levels 1.0-2.0, compared with the same five lawnmowers), where the lawnmower
+    curve is flat enough below h_max for a descent to pay (python -m sim.experiments.oracle)."""
+    specs = {
+        "weedmap": {"pairs": WEEDMAP_PAIRS},
+        "weedmap-h2": {"pairs": WEEDMAP_PAIRS, "levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
+        "default": {"pairs": DEFAULT_PAIRS},
+        "default-h2": {"pairs": DEFAULT_PAIRS, "levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
     }
+    return {name: protocol_from_dict({"name": name, **spec}, f"built-in protocol {name}") for name, spec in specs.items()}
 
 
 def get_protocol(name_or_path: str) -> Protocol:
