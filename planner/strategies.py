@@ -13,7 +13,8 @@ upper confidence bound (ucb) and chained descents (chain):
   "lawnmower"            never descends; the conductor flies it at --gsd
   "adaptive"             the paper's GP rule (planner.decision), O updated online
   "non-adaptive"         the same rule, O frozen after initialisation
-  "linear"               h' continuous and linear in sigma, fitted on the init field
+  "linear"               h' continuous and linear in sigma, fitted to the init regions' best
+                         altitudes (field gain minus its price, as the field-gain rule prices it)
   "adaptive-chain"       the paper's rule with chained descents (planner.route)
   "adaptive-field"       the field-gain rule (planner.field_gain), its reveal model updated online
   "non-adaptive-field"   the field-gain rule, frozen
@@ -124,15 +125,20 @@ class FieldGainStrategy:
 
 
 def best_altitudes(init: InitialisationData, times_s: dict[float, float], time_price_per_s: float) -> np.ndarray:
-    """Per region, the level altitude maximising mIoU gain - price * descent time (h_max: no gain, no time)."""
+    """Per region, the level altitude maximising gain - price * descent time (h_max: no gain, no
+    time). The gain is the region's field gain (InitialisationData.field_gains) when the data has
+    confusion matrices, else its own mIoU gain; the price must be in the same unit."""
     alts = init.altitudes_m
+    field_gains = init.field_gains() if init.has_confusions else None
     best = []
-    for r in init.regions:
+    for i, r in enumerate(init.regions):
         values = []
         for k, h in enumerate(alts):
             if k == len(alts) - 1:
                 values.append(0.0)
-            elif math.isfinite(r.miou[k]) and math.isfinite(r.miou[-1]):
+            elif field_gains is not None and math.isfinite(r.miou[-1]):
+                values.append(field_gains[i, k] - time_price_per_s * times_s[h])
+            elif field_gains is None and math.isfinite(r.miou[k]) and math.isfinite(r.miou[-1]):
                 values.append(r.miou[k] - r.miou[-1] - time_price_per_s * times_s[h])
             else:
                 values.append(-math.inf)
@@ -215,10 +221,12 @@ def make_strategy(
     variant). The price of time is time_price_per_s when given; else, with
     lawnmower_extra_time_s(h) (the extra mission time per h_max region of flying the whole field
     at h instead of h_max), price_scale times the slope of the init data's lawnmower curve in the
-    rule's own units: for the paper's rule and the linear one the mean region mIoU gain of the
-    lowest level over h_max divided by lawnmower_extra_time_s(h_min); for the field-gain rule the
-    steepest chord of the init field's lawnmower curve from h_max, the field mIoU gain of a lower
-    level over lawnmower_extra_time_s of that level (planner.field_gain.field_gain_price); else
+    rule's own units: for the paper's rule the mean region mIoU gain of the lowest level over
+    h_max divided by lawnmower_extra_time_s(h_min); for the field-gain rule, and for the linear
+    one when the init data has confusion matrices (its best altitudes then maximise the field
+    gain), the steepest chord of the init field's lawnmower curve from h_max, the field mIoU
+    gain of a lower level over lawnmower_extra_time_s of that level
+    (planner.field_gain.field_gain_price); else
     (paper's rule only) price_scale * planner.decision.field_time_price of the next level below
     h_max per second of its descent. rule_kwargs go to the rule (min_gain, random_state, ...).
     """
@@ -249,6 +257,11 @@ def make_strategy(
         return FieldGainStrategy(FieldGainRule(init_data, candidates, lambda h: times[h], time_price_per_s,
                                                chained_time_s=chained, frozen=variant.frozen,
                                                ucb_beta=variant.ucb_beta, **rule_kwargs), key)
+    if variant.rule == "linear" and time_price_per_s is None and init_data.has_confusions and lawnmower_extra_time_s is not None:
+        from planner.field_gain import field_gain_price
+
+        # best altitudes by field gain, priced like the field-gain rule (the steepest lawnmower chord)
+        time_price_per_s = price_scale * field_gain_price(init_data, lambda h: float(lawnmower_extra_time_s(h)))
     if time_price_per_s is None:
         top = len(levels) - 1
         if lawnmower_extra_time_s is not None:
