@@ -183,6 +183,27 @@ def test_classic_preset_reproduces_generator_v1() -> None:
     assert _digest(generate_field(3, 16.0, 10.0, config=PRESETS["classic"])) == CLASSIC_V1_DIGEST
 
 
+# sha256 of rgb then labels of generate_field(seed, w, h, gsd, config=preset) as generated before
+# the generator was restructured for speed and memory (strips, deferred noise interpolation,
+# in-place filters): every preset must keep every pixel.  The odd size and GSD (7 mm/px: work
+# resolution = field resolution, widths that are no multiple of any SIMD width) exercise the
+# strips' edges.
+PRESET_DIGESTS = {
+    (3, 16.0, 10.0, 0.005, "classic"): CLASSIC_V1_DIGEST,
+    (3, 16.0, 10.0, 0.005, "patchy"): "3f5d569af6e03e7d97d5e98443706d873db2c28bb43e6e968c9c72352c893b49",
+    (3, 16.0, 10.0, 0.005, "plots"): "871556b2c3f8922d1e0e70ace9e8cc04842652e69abcd00dbe3daf1bdf12c3f1",
+    (4, 13.3, 9.7, 0.007, "patchy"): "dedc22f5ba762bc346ad0d036665d70457e127f6f6d6f7997b3bb119414a4058",
+    (7, 5.0, 7.0, 0.005, "plots"): "4c9c54046ad357f9f9688d1555ee28f30890d1de21f8e8cc2f1ffd5f23d8dc31",
+}
+
+
+@pytest.mark.parametrize("seed, width, height, gsd, preset", sorted(PRESET_DIGESTS))
+def test_presets_keep_every_pixel(seed, width, height, gsd, preset) -> None:
+    field = generate_field(seed, width, height, gsd, config=preset)
+    assert _digest(field) == PRESET_DIGESTS[(seed, width, height, gsd, preset)]
+    assert field.rgb.flags.c_contiguous and field.labels.flags.c_contiguous
+
+
 def test_classic_spec_reproduces_generator_v1(tmp_path) -> None:
     field = resolve_field("synthetic:3:16x10:classic", cache_dir=tmp_path)
     assert _digest(field) == CLASSIC_V1_DIGEST

@@ -37,7 +37,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
+from itertools import repeat
 from pathlib import Path
 
 import cv2
@@ -191,40 +194,107 @@ def _config(config: FieldConfig | str | None) -> FieldConfig:
 
 # --------------------------------------------------------------------------------------------
 # noise
+#
+# A grid noise is drawn (the random numbers) separately from its interpolation to the raster
+# (memory: a float32 raster per noise), so that the generator can draw everything in generator
+# v1's order and interpolate each raster only when it is needed, with few of them alive at once.
+
+
+class _Noise:
+    """The random draws of one grid noise; get() interpolates it (float32, ~zero mean, unit std)."""
+
+    __slots__ = ("white", "grid", "big_size", "oy", "ox", "shape")
+
+    def __init__(self, rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> None:
+        h, w = shape
+        self.shape = shape
+        self.white = self.grid = None
+        if cell_px <= 1.0:
+            self.white = rng.standard_normal((h, w), dtype=np.float32)
+            return
+        gh, gw = int(math.ceil(h / cell_px)) + 3, int(math.ceil(w / cell_px)) + 3
+        grid = rng.standard_normal((gh, gw), dtype=np.float32)
+        grid *= np.float32(1.0 / 0.86)  # bicubic interpolation of unit-variance cells has std ~0.86
+        big_w, big_h = int(round(gw * cell_px)), int(round(gh * cell_px))
+        self.grid, self.big_size = grid, (big_w, big_h)
+        self.oy = int(rng.integers(0, max(1, big_h - h)))
+        self.ox = int(rng.integers(0, max(1, big_w - w)))
+
+    def get(self) -> np.ndarray:
+        """The raster: a fresh array or a view of one (rows stay contiguous), the caller's to modify; once."""
+        if self.grid is None:
+            out, self.white = self.white, None
+            return out
+        h, w = self.shape
+        big = cv2.resize(self.grid, self.big_size, interpolation=cv2.INTER_CUBIC)
+        self.grid = None
+        return big[self.oy : self.oy + h, self.ox : self.ox + w]  # a view: no copy
 
 
 def _grid_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> np.ndarray:
     """Smooth random field (float32, ~zero mean, unit std) with features about cell_px across."""
-    h, w = shape
-    if cell_px <= 1.0:
-        out = rng.standard_normal((h, w), dtype=np.float32)
-        return out
-    gh, gw = int(math.ceil(h / cell_px)) + 3, int(math.ceil(w / cell_px)) + 3
-    grid = rng.standard_normal((gh, gw), dtype=np.float32)
-    grid *= np.float32(1.0 / 0.86)  # bicubic interpolation of unit-variance cells has std ~0.86
-    big_w, big_h = int(round(gw * cell_px)), int(round(gh * cell_px))
-    big = cv2.resize(grid, (big_w, big_h), interpolation=cv2.INTER_CUBIC)
-    oy = int(rng.integers(0, max(1, big_h - h)))
-    ox = int(rng.integers(0, max(1, big_w - w)))
-    return big[oy : oy + h, ox : ox + w]  # a view: rows stay contiguous, no copy
+    return _Noise(rng, shape, cell_px).get()
+
+
+def _draw_fbm(rng: np.random.Generator, shape: tuple[int, int], cells_px: list[float], weights: list[float]) -> list[tuple[_Noise, np.float32]]:
+    norm = 1.0 / math.sqrt(sum(w * w for w in weights))
+    return [(_Noise(rng, shape, cell), np.float32(weight * norm)) for cell, weight in zip(cells_px, weights)]
+
+
+def _sum_fbm(terms: list[tuple[_Noise, np.float32]], contiguous: bool = True) -> np.ndarray:
+    """Sum of the weighted grid noises, interpolated one at a time (each term's raster is freed after it)."""
+    total = None
+    for noise, weight in terms:
+        g = noise.get()
+        g *= weight  # g is a fresh array (or a view of one): scale in place
+        if total is None:
+            total = np.array(g, dtype=np.float32, copy=True) if contiguous and not g.flags.c_contiguous else g
+        else:
+            total += g
+        del g
+    return total
 
 
 def _fbm(rng: np.random.Generator, shape: tuple[int, int], cells_px: list[float], weights: list[float]) -> np.ndarray:
     """Sum of grid noises (fractal noise), normalised to unit std."""
-    norm = 1.0 / math.sqrt(sum(w * w for w in weights))
-    total = None
-    for cell, weight in zip(cells_px, weights):
-        g = _grid_noise(rng, shape, cell)
-        g *= np.float32(weight * norm)  # g is a fresh array (or a view of one): scale in place
-        if total is None:
-            total = np.array(g, dtype=np.float32, copy=True)
-        else:
-            total += g
-    return total
+    return _sum_fbm(_draw_fbm(rng, shape, cells_px, weights))
 
 
 def _upsample(img: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+# Rasters of the full field (96 Mpx by default) are combined in strips of rows: every step is a
+# per-pixel operation or a filter of small vertical reach that treats every row alike, so a strip
+# (with the rows its filter reaches above and below) gives exactly the pixels of the whole raster,
+# while the temporaries stay small (memory, not arithmetic, is what a raster step costs).
+_STRIP_BYTES = 1 << 21
+
+
+def _strips(n_rows: int, row_bytes: int, min_rows: int = 8):
+    """(y0, y1) row ranges of about _STRIP_BYTES each, covering 0..n_rows."""
+    step = max(min_rows, _STRIP_BYTES // max(1, row_bytes))
+    for y0 in range(0, n_rows, step):
+        yield y0, min(n_rows, y0 + step)
+
+
+def _filter_in_place(img: np.ndarray, filt, reach: int, combine=None) -> None:
+    """img[:] = filt(img) (or combine(img, filt(img), y0, y1) per strip), strip by strip, in place.
+
+    filt is a filter of vertical reach <= `reach` rows that handles every row alike (a separable
+    blur with the raster's own borders); each strip is filtered together with `reach` original rows
+    above and below it, the ones above kept from before they were overwritten.
+    """
+    h = img.shape[0]
+    above = img[:0].copy()  # the original rows just above the current strip
+    for y0, y1 in _strips(h, img[:1].nbytes, min_rows=max(8, reach)):  # strips of >= reach rows (but the last)
+        src = np.concatenate([above, img[y0 : min(h, y1 + reach)]])
+        top = len(above)
+        out = filt(src)[top : top + y1 - y0]
+        if combine is not None:
+            out = combine(src[top : top + y1 - y0], out, y0, y1)
+        above = img[max(y0, y1 - reach) : y1].copy()
+        img[y0:y1] = out
 
 
 def _sample(grid: np.ndarray, u: np.ndarray, v: np.ndarray, full_shape: tuple[int, int]) -> np.ndarray:
@@ -421,12 +491,14 @@ def _stand_loss(rng: np.random.Generator, cfg: FieldConfig, h: int, w: int, gsd:
 def _leaf_polygons(
     cu: np.ndarray, cv: np.ndarray, ang: np.ndarray, start: np.ndarray, length: np.ndarray,
     width: np.ndarray, widest: np.ndarray, n_side: int = 7, rng: np.random.Generator | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Convex leaf blades as polygons (n x (2 n_side + 2) x 2, float px) and their lit halves.
+) -> np.ndarray:
+    """Convex leaf blades as polygons and their lit halves: n x 2 (blade, half) x (2 n_side + 4) x 2, int32
+    fixed point (_SHIFT bits).
 
     A blade runs along its axis from `start` to `start + length` from the plant centre; its
     half-width follows two half-ellipses that meet at the widest point (fraction `widest` of the
-    length), so the outline is convex and fillConvexPoly fills it exactly.
+    length), so the outline is convex and fillConvexPoly fills it exactly.  Its lit half is the
+    left outline and the axis.
     """
     t = np.linspace(0.0, 1.0, n_side + 2)[None, :]  # includes base and tip
     wd = widest[:, None]
@@ -443,34 +515,42 @@ def _leaf_polygons(
     # axis point + normal offset
     ax_u, ax_v = cu[:, None] + s * ca, cv[:, None] + s * sa
     nu, nv = -sa, ca
-    left = np.stack([ax_u + hw * nu, ax_v + hw * nv], axis=-1)
-    right = np.stack([ax_u - hw * nu, ax_v - hw * nv], axis=-1)
-    full = np.concatenate([left, right[:, ::-1]], axis=1)
-    half = np.concatenate([left, np.stack([ax_u, ax_v], axis=-1)[:, ::-1]], axis=1)
-    return full, half
+    du, dv = hw * nu, hw * nv
+    k = n_side + 2
+    out = np.empty((len(cu), 2, 2 * k, 2), np.int32)
+    out[:, 0, :k, 0] = _fixed(ax_u + du)  # left outline, base to tip
+    out[:, 0, :k, 1] = _fixed(ax_v + dv)
+    out[:, 0, k:, 0] = _fixed(ax_u - du)[:, ::-1]  # right outline, tip to base
+    out[:, 0, k:, 1] = _fixed(ax_v - dv)[:, ::-1]
+    out[:, 1, :k] = out[:, 0, :k]
+    out[:, 1, k:, 0] = _fixed(ax_u)[:, ::-1]  # the axis, tip to base
+    out[:, 1, k:, 1] = _fixed(ax_v)[:, ::-1]
+    return out
+
+
+def _fixed(x: np.ndarray) -> np.ndarray:
+    """Pixel coordinates in fixed point (_SHIFT fractional bits), as integral floats."""
+    x = x * _ONE
+    return np.rint(x, out=x)
 
 
 def _to_fixed(pts: np.ndarray) -> np.ndarray:
     return np.rint(pts * _ONE).astype(np.int32)
 
 
-def _draw_blades(paint: np.ndarray, full: np.ndarray, half: np.ndarray, col_full: np.ndarray, col_half: np.ndarray) -> None:
-    fp, hp = _to_fixed(full), _to_fixed(half)
-    cf, ch = col_full.tolist(), col_half.tolist()
-    fill = cv2.fillConvexPoly
-    for i in range(len(fp)):
-        fill(paint, fp[i], cf[i], cv2.LINE_8, _SHIFT)
-        if ch[i] != cf[i]:
-            fill(paint, hp[i], ch[i], cv2.LINE_8, _SHIFT)
+def _draw_blades(paint: np.ndarray, blades: np.ndarray, col_full: np.ndarray, col_half: np.ndarray) -> None:
+    """Fill each blade (_leaf_polygons) and then its lit half where that has another colour, in order."""
+    keep = np.ones(blades.shape[:2], bool)
+    keep[:, 1] = col_half != col_full
+    cols = np.stack([col_full, col_half], axis=1)[keep].tolist()
+    deque(map(cv2.fillConvexPoly, repeat(paint), blades[keep], cols, repeat(cv2.LINE_8), repeat(_SHIFT)), maxlen=0)
 
 
 def _draw_lines(paint: np.ndarray, p0: np.ndarray, p1: np.ndarray, col: np.ndarray, thickness: np.ndarray | int = 1) -> None:
-    a, b = _to_fixed(p0).tolist(), _to_fixed(p1).tolist()
-    cols = col.tolist()
-    th = np.broadcast_to(np.asarray(thickness, np.int64), (len(cols),)).tolist()
-    line = cv2.line
-    for i in range(len(cols)):
-        line(paint, a[i], b[i], cols[i], th[i], cv2.LINE_8, _SHIFT)
+    a, b = _to_fixed(p0), _to_fixed(p1)
+    a, b = zip(a[:, 0].tolist(), a[:, 1].tolist()), zip(b[:, 0].tolist(), b[:, 1].tolist())  # points as (x, y) tuples
+    th = np.broadcast_to(np.asarray(thickness, np.int64), (len(col),)).tolist()
+    deque(map(cv2.line, repeat(paint), a, b, col.tolist(), th, repeat(cv2.LINE_8), repeat(_SHIFT)), maxlen=0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -487,16 +567,17 @@ def _sun(rng: np.random.Generator, cfg: FieldConfig) -> tuple[float, float]:
 def _soil_and_light(
     rng: np.random.Generator, cfg: FieldConfig, rows: _Rows, h: int, w: int, gsd: float, sun: tuple[float, float],
     layout: _Layout | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Soil colour (full res, uint8 x3, before shading), soil brightness and plant brightness.
+) -> "_SoilLight":
+    """Soil colour, soil brightness and plant brightness (see _SoilLight): draws all of rng's numbers.
 
-    Brightness rasters are uint8 with 128 = 1.0, at full resolution.  With a layout, the drill
-    slits stop at the headlands and alleys, and the headlands get turning tracks along them.
+    Brightness rasters are uint8 with 128 = 1.0.  With a layout, the drill slits stop at the
+    headlands and alleys, and the headlands get turning tracks along them.
     """
     # work resolution about 1 cm/px for the soil relief
     f = max(1, int(round(0.01 / gsd)))
     hh, ww = max(8, int(math.ceil(h / f))), max(8, int(math.ceil(w / f)))
     wpx = gsd * f  # metres per work pixel
+    f32 = np.float32
     # low resolution (~25 cm/px) fields: moisture, dryness, illumination
     lh, lw = max(4, int(math.ceil(h * gsd / 0.25))), max(4, int(math.ceil(w * gsd / 0.25)))
     m = _fbm(rng, (lh, lw), [40.0, 14.0, 5.0], [1.0, 0.6, 0.3])  # 10 m, 3.5 m, 1.2 m
@@ -506,19 +587,12 @@ def _soil_and_light(
     gy, gx = np.mgrid[0:lh, 0:lw].astype(np.float32)
     illum += (0.02 * (gx / lw - 0.5) * rng.choice([-1.0, 1.0])).astype(np.float32)
 
-    # relief at work resolution: clods (thresholded small-scale noise), fine crumbs, cracks.
-    # In-place float32 arithmetic: this is the costliest raster part of the generator.
-    rel = _fbm(rng, (hh, ww), [0.008 / wpx, 0.02 / wpx], [0.7, 1.0])
-    rel *= np.float32(0.35)
-    clods = _fbm(rng, (hh, ww), [0.015 / wpx, 0.04 / wpx, 0.12 / wpx], [1.0, 0.6, 0.3])
-    clods -= np.float32(0.35)
-    clods *= np.float32(1.6)
-    np.clip(clods, 0.0, 1.0, out=clods)
-    rel += clods
-    broad = _grid_noise(rng, (hh, ww), 0.4 / wpx)
-    cracks = _crack_lines(rng, (hh, ww), 0.12 / wpx, 0.045)
-    np.maximum(cracks, np.float32(0.8) * _crack_lines(rng, (hh, ww), 0.3 / wpx, 0.045), out=cracks)
-    cracks *= _upsample(dry_cracks, (hh, ww))
+    # relief at work resolution: clods (thresholded small-scale noise), fine crumbs, cracks.  The
+    # noises are drawn now (generator v1's order of draws) and interpolated below, one at a time.
+    rel_noise = _draw_fbm(rng, (hh, ww), [0.008 / wpx, 0.02 / wpx], [0.7, 1.0])
+    clod_noise = _draw_fbm(rng, (hh, ww), [0.015 / wpx, 0.04 / wpx, 0.12 / wpx], [1.0, 0.6, 0.3])
+    broad_noise = _Noise(rng, (hh, ww), 0.4 / wpx)
+    crack_noise = [_draw_cracks(rng, (hh, ww), 0.12 / wpx), _draw_cracks(rng, (hh, ww), 0.3 / wpx)]
 
     # drill slits and wheel tracks (with tread bars) drawn as lines along the rows
     slits = np.zeros((hh, ww), np.uint8)
@@ -547,59 +621,126 @@ def _soil_and_light(
                 cv2.polylines(tread, list(_to_fixed(bars)), False, 255, max(1, int(round(0.02 / wpx))), cv2.LINE_8, _SHIFT)
     if layout is not None:
         _headland_soil(layout, cfg, slits, tracks, f, gsd)
-    slits_f = cv2.GaussianBlur(slits, (0, 0), max(0.8, 0.015 / wpx)).astype(np.float32)
-    slits_f *= np.float32(1.0 / 255.0)
-    tracks_f = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx)).astype(np.float32)
-    tracks_f *= np.float32(1.0 / 255.0)
-    tread_f = cv2.GaussianBlur(tread, (0, 0), 0.8).astype(np.float32)
-    tread_f *= np.float32(0.3 / 255.0)
-    del slits, tracks, tread
+    slits = cv2.GaussianBlur(slits, (0, 0), max(0.8, 0.015 / wpx))
+    tracks = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx))
+    tread = cv2.GaussianBlur(tread, (0, 0), 0.8)
 
-    # height -> shading by the sun; albedo: clods lighter, cracks and tracks darker
-    smooth = np.float32(1.0) - np.float32(0.6) * tracks_f
-    height = rel * smooth
-    height -= np.float32(1.2) * cracks
-    height -= np.float32(0.6) * slits_f
-    height += tread_f
-    shade = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3, scale=0.035 * sun[0])
-    shade += cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3, scale=0.035 * sun[1])
-    shade += np.float32(1.0)
-    del height
+    def lines_f(y0: int, y1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """slits_f, tracks_f, tread_f of rows y0..y1 (float32, the blurred lines / 255 or x 0.3 / 255)."""
+        sf, tf, rf = (x[y0:y1].astype(np.float32) for x in (slits, tracks, tread))
+        sf *= f32(1.0 / 255.0)
+        tf *= f32(1.0 / 255.0)
+        rf *= f32(0.3 / 255.0)
+        return sf, tf, rf
+
+    # height -> shading by the sun; albedo: clods lighter, cracks and tracks darker.  Per pixel:
+    #   smooth = 1 - 0.6 tracks_f
+    #   height = rel smooth - 1.2 cracks - 0.6 slits_f + tread_f
+    #   albedo = clods smooth 0.16 + 0.05 rel + 0.05 broad - 0.55 cracks - 0.12 tracks_f - 0.10 slits_f + 0.12 tread_f + 0.93
+    #   soil = (1 + d/du height 0.035 sun_u + d/dv height 0.035 sun_v) albedo illum   (Sobel derivatives)
+    # in float32 in this order of operations, accumulated strip by strip as the noises come in.
+    work_row = ww * 4
+    crack_q = [_crack_index(n, 0.045) for n in crack_noise]  # uint8 (24 MB by default) rather than float32
+    rel = _sum_fbm(rel_noise, contiguous=False)
+    rel *= f32(0.35)
+    clods = _sum_fbm(clod_noise, contiguous=False)
+    clods -= f32(0.35)
+    clods *= f32(1.6)
+    np.clip(clods, 0.0, 1.0, out=clods)
+    rel += clods
+    height = np.empty((hh, ww), np.float32)
     albedo = clods
-    albedo *= smooth
-    albedo *= np.float32(0.16)
-    albedo += np.float32(0.05) * rel
-    albedo += np.float32(0.05) * broad
-    albedo -= np.float32(0.55) * cracks
-    albedo -= np.float32(0.12) * tracks_f
-    albedo -= np.float32(0.10) * slits_f
-    albedo += np.float32(0.12) * tread_f
-    albedo += np.float32(0.93)
-    del rel, cracks, smooth, slits_f, tracks_f, tread_f, broad
-    shade *= albedo
-    shade *= _upsample(illum, (hh, ww))
-    soil_b8 = cv2.convertScaleAbs(shade, alpha=128.0)  # saturates at 255 = 2.0
-    del shade, albedo
+    for y0, y1 in _strips(hh, work_row):
+        tf = tracks[y0:y1].astype(np.float32)
+        tf *= f32(1.0 / 255.0)
+        smooth = f32(1.0) - f32(0.6) * tf
+        r = rel[y0:y1]
+        np.multiply(r, smooth, out=height[y0:y1])
+        a = albedo[y0:y1]
+        a *= smooth
+        a *= f32(0.16)
+        a += f32(0.05) * r
+    del rel, clods, r, a, tf, smooth  # (the loop's views keep their arrays alive)
+    broad = broad_noise.get()
+    for y0, y1 in _strips(hh, work_row):
+        albedo[y0:y1] += f32(0.05) * broad[y0:y1]
+    del broad
+    lut = _crack_lut()
+    dry_w = _upsample(dry_cracks, (hh, ww))
+    for y0, y1 in _strips(hh, work_row):
+        cracks = cv2.LUT(crack_q[0][y0:y1], lut)
+        np.maximum(cracks, f32(0.8) * cv2.LUT(crack_q[1][y0:y1], lut), out=cracks)
+        cracks *= dry_w[y0:y1]
+        sf, tf, rf = lines_f(y0, y1)
+        hs = height[y0:y1]
+        hs -= f32(1.2) * cracks
+        hs -= f32(0.6) * sf
+        hs += rf
+        a = albedo[y0:y1]
+        a -= f32(0.55) * cracks
+        a -= f32(0.12) * tf
+        a -= f32(0.10) * sf
+        a += f32(0.12) * rf
+        a += f32(0.93)
+    del crack_q, dry_w, slits, tracks, tread, cracks, sf, tf, rf, hs, a
+    illum_w = _upsample(illum, (hh, ww))
+    soil_b8 = np.empty((hh, ww), np.uint8)  # saturates at 255 = 2.0
+    for y0, y1 in _strips(hh, work_row):
+        lo, hi = max(0, y0 - 1), min(hh, y1 + 1)  # the 3x3 Sobel reaches one row up and down
+        part = height[lo:hi]
+        core = slice(y0 - lo, y1 - lo)
+        shade = cv2.Sobel(part, cv2.CV_32F, 1, 0, ksize=3, scale=0.035 * sun[0])[core]
+        shade += cv2.Sobel(part, cv2.CV_32F, 0, 1, ksize=3, scale=0.035 * sun[1])[core]
+        shade += f32(1.0)
+        shade *= albedo[y0:y1]
+        shade *= illum_w[y0:y1]
+        soil_b8[y0:y1] = cv2.convertScaleAbs(shade, alpha=128.0)
+    del height, albedo, illum_w, part, shade
 
-    # full resolution: brightness with per-pixel grain
-    soil_full = _upsample(soil_b8, (h, w))
-    grain = np.empty((h, w), np.uint8)
-    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randu(grain, 90, 167)  # uniform, std ~22 levels
-    grain = cv2.GaussianBlur(grain, (5, 5), 0.9)  # ~1-2 px crumbs, std ~8 levels
-    # unsharp mask: the relief was built at ~1 cm/px; crisp clod and crack edges at full res
-    soil_full = cv2.addWeighted(soil_full, 1.8, cv2.GaussianBlur(soil_full, (0, 0), 1.2), -0.8, 0.0)
-    soil_full = cv2.addWeighted(soil_full, 1.0, grain, 1.5, -1.5 * 128)
+    # full resolution: the illumination now (its float32 interpolation is the largest raster of all,
+    # 384 MB by default: while little else is alive), the brightness with the grain after the plants
     illum8 = cv2.convertScaleAbs(_upsample(illum, (h, w)), alpha=128.0)
-    veg_full = cv2.addWeighted(illum8, 1.0, grain, 1.4, -1.4 * 128)
+    grain_seed = int(rng.integers(0, 2**31 - 1))
 
     # soil colour: moist dark brown vs dry light grey-tan, at low resolution
     dry = np.array([150, 135, 106], np.float32)
     wet = np.array([112, 94, 72], np.float32)
     col_lo = dry[None, None, :] + (wet - dry)[None, None, :] * moist[:, :, None]
     col_lo += 6.0 * _grid_noise(rng, (lh, lw), 3.0)[:, :, None] * np.array([1.0, 0.6, 0.2], np.float32)
-    colour = _upsample(np.clip(col_lo, 0, 255).astype(np.uint8), (h, w))
-    return colour, soil_full, veg_full
+    return _SoilLight(np.clip(col_lo, 0, 255).astype(np.uint8), soil_b8, illum8, grain_seed)
+
+
+class _SoilLight:
+    """The soil and light layer: soil colour at low resolution, soil brightness at work resolution,
+    illumination at full resolution (uint8, 128 = 1.0); brightness() finishes it at full resolution."""
+
+    def __init__(self, colour_lo: np.ndarray, soil_b8: np.ndarray, illum8: np.ndarray, grain_seed: int) -> None:
+        self.colour_lo, self.soil_b8, self.illum8, self.grain_seed = colour_lo, soil_b8, illum8, grain_seed
+
+    def brightness(self) -> tuple[np.ndarray, np.ndarray]:
+        """(soil, plant) brightness at full resolution, with per-pixel grain; uses up the rasters."""
+        illum8, soil_b8, self.illum8, self.soil_b8 = self.illum8, self.soil_b8, None, None
+        h, w = illum8.shape
+        grain = np.empty((h, w), np.uint8)
+        cv2.setRNGSeed(self.grain_seed)
+        cv2.randu(grain, 90, 167)  # uniform, std ~22 levels
+        _filter_in_place(grain, lambda x: cv2.GaussianBlur(x, (5, 5), 0.9), 2)  # ~1-2 px crumbs, std ~8 levels
+        veg_full = cv2.addWeighted(illum8, 1.0, grain, 1.4, -1.4 * 128, dst=illum8)
+        del illum8
+        # unsharp mask: the relief was built at ~1 cm/px; crisp clod and crack edges at full res
+        soil_full = _upsample(soil_b8, (h, w))
+        del soil_b8
+
+        def sharpen_and_grain(soil: np.ndarray, blurred: np.ndarray, y0: int, y1: int) -> np.ndarray:
+            return cv2.addWeighted(cv2.addWeighted(soil, 1.8, blurred, -0.8, 0.0), 1.0, grain[y0:y1], 1.5, -1.5 * 128)
+
+        _filter_in_place(soil_full, lambda x: cv2.GaussianBlur(x, (0, 0), 1.2), _GAUSS_REACH_1_2, sharpen_and_grain)
+        return soil_full, veg_full
+
+
+# vertical reach (rows) of cv2.GaussianBlur(uint8, (0, 0), 1.2): its kernel is round(1.2 * 6 + 1) | 1 = 9 taps;
+# a reach of more rows than the kernel's gives the same pixels
+_GAUSS_REACH_1_2 = 6
 
 
 def _headland_soil(layout: _Layout, cfg: FieldConfig, slits: np.ndarray, tracks: np.ndarray, f: int, gsd: float) -> None:
@@ -620,18 +761,30 @@ def _headland_soil(layout: _Layout, cfg: FieldConfig, slits: np.ndarray, tracks:
             cv2.line(tracks, (xi, 0), (xi, hh - 1), 255, th, cv2.LINE_8)
 
 
-def _crack_lines(rng: np.random.Generator, shape: tuple[int, int], cell_px: float, width: float) -> np.ndarray:
-    """Ridged noise: exp(-(n / width)^2) of a smooth noise n, bright along its zero set.
+def _draw_cracks(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> tuple[_Noise, _Noise]:
+    """The two noises of a crack web: a smooth one of cell_px and a finer one (3.5x) that makes it wiggle."""
+    return _Noise(rng, shape, cell_px), _Noise(rng, shape, cell_px / 3.5)
 
-    The zero set of a smooth random field is a web of closed curves, like drying cracks.
+
+def _crack_index(noises: tuple[_Noise, _Noise], width: float) -> np.ndarray:
+    """Ridged noise, quantised: |n| over [0, 3 width] as uint8, n = the smooth noise + 0.3 x the fine one.
+
+    The crack value is exp(-(n / width)^2) (_crack_lut()[index]), bright along the zero set of n:
+    the zero set of a smooth random field is a web of closed curves, like drying cracks.
     """
-    n = _grid_noise(rng, shape, cell_px)
-    n += np.float32(0.3) * _grid_noise(rng, shape, cell_px / 3.5)
+    n = noises[0].get()
+    fine = noises[1].get()
+    for y0, y1 in _strips(n.shape[0], n.shape[1] * 4):
+        n[y0:y1] += np.float32(0.3) * fine[y0:y1]
+    del fine
     # |n| quantised to uint8 over [0, 3 width], then a lookup table: much cheaper than exp()
-    q = cv2.convertScaleAbs(n, alpha=255.0 / (3.0 * width))
+    return cv2.convertScaleAbs(n, alpha=255.0 / (3.0 * width))
+
+
+def _crack_lut() -> np.ndarray:
     lut = np.exp(-np.square(np.arange(256) * (3.0 / 255.0))).astype(np.float32)
     lut[-1] = 0.0
-    return cv2.LUT(q, lut.reshape(1, 256))
+    return lut.reshape(1, 256)
 
 
 def _draw_stones(rng: np.random.Generator, cfg: FieldConfig, paint: np.ndarray, gsd: float) -> None:
@@ -735,7 +888,7 @@ def _draw_crops(rng: np.random.Generator, plants: dict[str, np.ndarray], paint: 
         width = blade * rng.uniform(0.50, 0.72, m)
         widest = rng.uniform(0.45, 0.62, m)
         cu, cv = plants["u"][idx], plants["v"][idx]
-        full, half = _leaf_polygons(cu, cv, ang, petiole, blade, width, widest, rng=rng)
+        blades = _leaf_polygons(cu, cv, ang, petiole, blade, width, widest, rng=rng)
         base = plants["shade"][idx] + 0.16 * frac + rng.normal(0, 0.06, m)  # young leaves lighter
         # which half faces the sun: the left half's outward normal is (-sin, cos)
         facing = -np.sin(ang) * sun[0] + np.cos(ang) * sun[1]
@@ -743,7 +896,7 @@ def _draw_crops(rng: np.random.Generator, plants: dict[str, np.ndarray], paint: 
         dark = np.clip(base - 0.10 * np.abs(facing), 0, 1)
         col_full = _crop_paint(np.where(facing >= 0, dark, lit))
         col_half = _crop_paint(np.where(facing >= 0, lit, dark))
-        _draw_blades(paint, full, half, col_full, col_half)
+        _draw_blades(paint, blades, col_full, col_half)
         # petiole and midrib: a lighter line from the centre to most of the blade
         tip = petiole + 0.8 * blade
         p0 = np.stack([cu, cv], axis=-1)
@@ -913,14 +1066,14 @@ def _draw_weeds(rng: np.random.Generator, weeds: dict[str, np.ndarray], sel: np.
         blade = np.maximum(length - start, 0.8)
         ratio = np.where(seed_l, rng.uniform(0.45, 0.6, m), np.where(kk == WEED_BROADLEAF, rng.uniform(0.6, 0.9, m), rng.uniform(0.3, 0.45, m)))
         widest = np.where(kk == WEED_BROADLEAF, rng.uniform(0.35, 0.5, m), rng.uniform(0.5, 0.65, m))
-        full, half = _leaf_polygons(u[idx], v[idx], ang, start, blade, blade * ratio, widest, n_side=5, rng=rng)
+        blades = _leaf_polygons(u[idx], v[idx], ang, start, blade, blade * ratio, widest, n_side=5, rng=rng)
         base = shade[idx] + 0.12 * frac + rng.normal(0, 0.05, m)
         facing = -np.sin(ang) * sun[0] + np.cos(ang) * sun[1]
         lit = np.clip(base + 0.12 * np.abs(facing), 0, 1)
         dark = np.clip(base - 0.12 * np.abs(facing), 0, 1)
         col_full = _weed_paint(kk, np.where(facing >= 0, dark, lit))
         col_half = _weed_paint(kk, np.where(facing >= 0, lit, dark))
-        _draw_blades(paint, full, half, col_full, col_half)
+        _draw_blades(paint, blades, col_full, col_half)
     # grass: thin blades radiating from a point with a narrow spread
     g = np.flatnonzero(kind == WEED_GRASS)
     if len(g):
@@ -934,15 +1087,48 @@ def _draw_weeds(rng: np.random.Generator, weeds: dict[str, np.ndarray], sel: np.
         _draw_lines(paint, p0, p1, col, 1)
 
 
-def _plant_shadows(paint: np.ndarray, class_lut: np.ndarray, sun: tuple[float, float], gsd: float) -> np.ndarray:
-    """Soft shadow mask (uint8, 255 = full shadow) cast by the vegetation away from the sun."""
-    veg_lut = np.where(class_lut == SOIL, 0, 255).astype(np.uint8)
-    veg = cv2.LUT(paint, veg_lut)
+def _shade_soil(paint: np.ndarray, plant_lut: np.ndarray, soil_b: np.ndarray, sun: tuple[float, float], gsd: float) -> None:
+    """Darken the soil brightness (in place) by the soft shadows the vegetation casts away from the sun."""
+    veg = cv2.LUT(paint, plant_lut)
     d = 0.012 / gsd  # plants ~3 cm tall, a low sun: a shadow about 1-2 cm long
     shift = np.float32([[1, 0, -sun[0] * d], [0, 1, -sun[1] * d]])
     sh = cv2.warpAffine(veg, shift, (paint.shape[1], paint.shape[0]), flags=cv2.INTER_LINEAR, borderValue=0)
+    del veg
     k = max(3, int(round(0.015 / gsd)) | 1)
-    return cv2.blur(sh, (k, k))
+    h = paint.shape[0]
+    for y0, y1 in _strips(h, paint.shape[1], min_rows=k):
+        lo, hi = max(0, y0 - k), min(h, y1 + k)
+        shadow = cv2.blur(sh[lo:hi], (k, k))[y0 - lo : y1 - lo]  # 255 = full shadow
+        # soil x (255 - 0.42 shadow) / 255
+        cv2.multiply(soil_b[y0:y1], cv2.bitwise_not(cv2.convertScaleAbs(shadow, alpha=0.42)), dst=soil_b[y0:y1], scale=1.0 / 255.0)
+
+
+def _compose(
+    paint: np.ndarray, soil: _SoilLight, rgb_lut: np.ndarray, class_lut: np.ndarray, sun: tuple[float, float], gsd: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, rgb) of the painted field; the label raster takes the place of `paint`, soil is used up.
+
+    rgb = blur3x3(colour x brightness / 128), the colour the palette's where painted and the soil's
+    elsewhere, the brightness the plants' on plants and the shaded soil's elsewhere (stones get the
+    soil shading too).  Each full-resolution raster is freed as soon as it is used up.
+    """
+    plant_lut = np.where(class_lut == SOIL, 0, 255).astype(np.uint8)
+    h, w = paint.shape
+    bright, veg_b = soil.brightness()
+    _shade_soil(paint, plant_lut, bright, sun, gsd)
+    for y0, y1 in _strips(h, w):
+        cv2.copyTo(veg_b[y0:y1], cv2.LUT(paint[y0:y1], plant_lut), bright[y0:y1])
+    del veg_b
+    rgb = _upsample(soil.colour_lo, (h, w))  # the soil colour, then the field's colours in place
+    rgb_lut3 = np.ascontiguousarray(rgb_lut.reshape(1, 256, 3))
+    for y0, y1 in _strips(h, 3 * w):
+        p, colour = paint[y0:y1], rgb[y0:y1]
+        cv2.copyTo(cv2.LUT(cv2.cvtColor(p, cv2.COLOR_GRAY2RGB), rgb_lut3), p, colour)  # painted pixels: the palette's
+        cv2.multiply(colour, cv2.cvtColor(bright[y0:y1], cv2.COLOR_GRAY2RGB), dst=colour, scale=1.0 / 128.0)
+        cv2.LUT(p, class_lut, dst=p)  # the labels, in place of the paint
+    del bright, p, colour
+    _filter_in_place(rgb, lambda x: cv2.GaussianBlur(x, (3, 3), 0.55), 1)
+    return paint, rgb
 
 
 # --------------------------------------------------------------------------------------------
@@ -982,35 +1168,30 @@ def generate_field(
     rows = _make_rows(r_rows, cfg, w, h, gsd_m)
     structured = cfg.headland_m[1] > 0 or cfg.plot_length_m > 0 or cfg.weed_model != "classic"
     layout = _make_layout(r_layout, cfg, rows, h, w, gsd_m) if structured else None
-    colour, soil_b, veg_b = _soil_and_light(r_soil, cfg, rows, h, w, gsd_m, sun, layout)
+    # the soil layer and the plants draw from streams of their own and write rasters of their
+    # own: the soil is painted in a second thread while this one draws the plants (its raster
+    # operations run without the GIL, the plants' polygons are a million small cv2 calls)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="procedural-soil") as pool:
+        soil_job = pool.submit(_soil_and_light, r_soil, cfg, rows, h, w, gsd_m, sun, layout)
+        rgb_lut, class_lut = _palette()
+        paint = np.zeros((h, w), np.uint8)
+        _draw_stones(r_stone, cfg, paint, gsd_m)
+        stand = _stand_loss(r_stand, cfg, h, w, gsd_m) if cfg.stand_loss_max > 0 else None
+        plants = _crop_plants(r_crop, cfg, rows, h, w, gsd_m, layout, stand, r_stand)
+        if cfg.weed_model == "classic":
+            density = _weed_density(r_weed, cfg, h, w, gsd_m)
+        else:
+            density = _weed_density_patchy(r_weed, cfg, rows, layout, h, w, gsd_m)
+        weeds = _weeds(r_weed, cfg, rows, density, h, w, gsd_m)
+        late = weeds["late"].astype(bool)
+        _draw_weeds(r_weed, weeds, ~late, paint, sun)
+        _draw_crops(r_crop, plants, paint, sun, gsd_m)
+        _draw_weeds(r_weed, weeds, late, paint, sun)
+        del plants, weeds, density, stand
+        soil = soil_job.result()
 
-    rgb_lut, class_lut = _palette()
-    paint = np.zeros((h, w), np.uint8)
-    _draw_stones(r_stone, cfg, paint, gsd_m)
-    stand = _stand_loss(r_stand, cfg, h, w, gsd_m) if cfg.stand_loss_max > 0 else None
-    plants = _crop_plants(r_crop, cfg, rows, h, w, gsd_m, layout, stand, r_stand)
-    if cfg.weed_model == "classic":
-        density = _weed_density(r_weed, cfg, h, w, gsd_m)
-    else:
-        density = _weed_density_patchy(r_weed, cfg, rows, layout, h, w, gsd_m)
-    weeds = _weeds(r_weed, cfg, rows, density, h, w, gsd_m)
-    late = weeds["late"].astype(bool)
-    _draw_weeds(r_weed, weeds, ~late, paint, sun)
-    _draw_crops(r_crop, plants, paint, sun, gsd_m)
-    _draw_weeds(r_weed, weeds, late, paint, sun)
-
-    labels = cv2.LUT(paint, class_lut)
-    shadow = _plant_shadows(paint, class_lut, sun, gsd_m)
-    soil_b = cv2.multiply(soil_b, cv2.subtract(np.full_like(shadow, 255), cv2.convertScaleAbs(shadow, alpha=0.42)), scale=1.0 / 255.0)
-    painted = paint > 0
-    # stones get the soil shading too; plants their own (illumination + grain)
-    is_plant = cv2.LUT(paint, np.where(class_lut == SOIL, 0, 255).astype(np.uint8))
-    bright = soil_b
-    cv2.copyTo(veg_b, is_plant, bright)
-    idx = np.flatnonzero(painted)
-    colour.reshape(-1, 3)[idx] = rgb_lut[paint.reshape(-1)[idx]]
-    rgb = cv2.multiply(colour, cv2.merge([bright, bright, bright]), scale=1.0 / 128.0)
-    rgb = cv2.GaussianBlur(rgb, (3, 3), 0.55)
+    labels, rgb = _compose(paint, soil, rgb_lut, class_lut, sun, gsd_m)
+    del soil
     return Field(
         name=field_name(seed, width_m, height_m, gsd_m, cfg), rgb=rgb, labels=labels, gsd_m=float(gsd_m),
         classes=dict(CLASS_NAMES), source=_source_text(seed, cfg), license="generated by the project (MIT)",
