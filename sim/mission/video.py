@@ -13,7 +13,7 @@ from sim.core.io import atomic_path
 class VideoWriter:
     """Writes RGB frames to an H.264 mp4; the file appears only when close() succeeds."""
 
-    def __init__(self, path: str | Path, size: tuple[int, int], fps: int = 10, crf: int = 23) -> None:
+    def __init__(self, path: str | Path, size: tuple[int, int], fps: int = 10, crf: int = 23, preset: str = "ultrafast") -> None:
         import av
 
         self.path = Path(path)
@@ -29,18 +29,22 @@ class VideoWriter:
         self._stream = self._container.add_stream("libx264", rate=Fraction(fps))
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
-        self._stream.options = {"crf": str(crf), "preset": "veryfast"}
+        # ultrafast: about half veryfast's time per frame (the encode was ~15 % of a mission video's
+        # cost), at the same crf the same quality in a ~2x larger file (~0.2 MB per second of video)
+        self._stream.options = {"crf": str(crf), "preset": preset}
         self.frames = 0
 
-    def add(self, frame_rgb: np.ndarray) -> None:
+    def add(self, frame_rgb: np.ndarray, repeat: int = 1) -> None:
+        """Append the frame, shown for `repeat` frame times (the caller may reuse its buffer afterwards)."""
         import av
 
         if frame_rgb.shape[:2] != (self.size[1], self.size[0]):
             frame_rgb = cv2.resize(frame_rgb, self.size, interpolation=cv2.INTER_AREA)
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame_rgb, dtype=np.uint8), format="rgb24")
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
-        self.frames += 1
+        for _ in range(repeat):
+            for packet in self._stream.encode(frame):
+                self._container.mux(packet)
+            self.frames += 1
 
     def close(self) -> None:
         """Flush the encoder and move the file into place."""
