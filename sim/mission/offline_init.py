@@ -179,8 +179,13 @@ def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Fi
     return strategy, info
 
 
+MAKE_RUN_LEVELS = "1,1.5,2"
+"""The levels `make run` flies (the Makefile's RUN_LEVELS): shipped too, so a cold run need not initialise."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Write the default init field's data for the shipped weights into assets/ (for each renderer)."""
+    """Write the default init field's data for the shipped weights into assets/ (for each renderer
+    and level set: the paper's levels and those of `make run`)."""
     import argparse
 
     from perception.weights import weights_for_bands
@@ -191,19 +196,24 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.mission.offline_init", description=main.__doc__)
     ap.add_argument("--init-field", default=DEFAULT_INIT_FIELD_SPEC)
     ap.add_argument("--renderers", default="egl,tiny", help="comma separated (default egl,tiny)")
+    ap.add_argument("--gsd-levels", action="append", default=None,
+                    help="a level set in cm/px, comma separated; repeat for several (default: "
+                         f"{','.join(f'{g:g}' for g in DEFAULT_GSD_LEVELS_CM)} and {MAKE_RUN_LEVELS})")
     ap.add_argument("--out", type=Path, default=assets_dir(), help="folder to write to (default: the assets)")
     args = ap.parse_args(argv)
     field = resolve_field(args.init_field)
-    levels = altitude_levels(CameraModel(), DEFAULT_GSD_LEVELS_CM)
+    level_sets = args.gsd_levels or [",".join(f"{g:g}" for g in DEFAULT_GSD_LEVELS_CM), MAKE_RUN_LEVELS]
     segmenter = Segmenter(weights_for_bands(field.bands))
-    for renderer in args.renderers.split(","):
-        data, _ = initialisation_data(field, levels, segmenter, renderer=renderer)
-        with World(field, renderer=renderer) as world:
-            _, key = init_key(field, segmenter, levels, world)
-        target = args.out / shipped_name(field, key)
-        with atomic_path(target) as tmp:
-            tmp.write_text(data.to_json())
-        print(f"wrote {target} ({renderer}, {len(data.regions)} regions)")
+    for text in level_sets:
+        levels = altitude_levels(CameraModel(), tuple(float(g) for g in text.split(",")))
+        for renderer in args.renderers.split(","):
+            data, _ = initialisation_data(field, levels, segmenter, renderer=renderer)
+            with World(field, renderer=renderer) as world:
+                _, key = init_key(field, segmenter, levels, world)
+            target = args.out / shipped_name(field, key)
+            with atomic_path(target) as tmp:
+                tmp.write_text(data.to_json())
+            print(f"wrote {target} ({renderer}, levels {text} cm/px, {len(data.regions)} regions)")
     return 0
 
 
