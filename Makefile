@@ -1,5 +1,6 @@
 # Two commands do everything on a fresh machine:
 #   make run    set up what is missing, then fly the adaptive mission on the embedded default field
+#               (the field-gain rule from a 2 cm/px survey: the README's experiment says why)
 #   make test   set up what is missing, then run the test suite
 # Set-up: Mesa's EGL libraries (apt, when missing and apt-get is available), a virtual
 # environment in .venv, the CPU build of PyTorch and this package in editable mode.
@@ -34,7 +35,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(PY) -m sim.run --strategy adaptive --out $(RUN_OUT) --video $(RUN_OUT)/mission.mp4
+	$(PY) -m sim.run --strategy adaptive-field --gsd-levels 1,1.5,2 --out $(RUN_OUT) --video $(RUN_OUT)/mission.mp4
 
 test: setup
 	$(PY) -m pytest

@@ -189,11 +189,17 @@ class Segmenter:
         core = core.to(memory_format=torch.channels_last)
         self._dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         self._core = core.to(self._dtype)
-        self._labellers: dict[tuple[int, int, int], nn.Module] = {}
+        self._labellers: dict[tuple[int, int, int, int], nn.Module] = {}
 
     def _labeller_for(self, x: torch.Tensor) -> nn.Module:
-        """The image-to-labels graph for this input shape: traced and frozen on first use (jit)."""
-        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]))
+        """The image-to-labels graph for this input shape and thread count: traced and frozen on
+        first use (jit).
+
+        One graph per thread count: oneDNN Graph's fused partitions keep the thread count they
+        were compiled with, so a graph built on 2 threads still ran on 2 after the budget dropped
+        to 1 (with one busy sibling process: 244 ms an image instead of 41 ms, its threads spinning
+        at every barrier for a core the sibling held)."""
+        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads)
         mod = self._labellers.get(key)
         if mod is None:
             pad_h, pad_w = pad_amounts(key[1], key[2])

@@ -43,8 +43,8 @@ def confusion_matrix(
         raise ValueError(f"confusion_matrix: gt shape {gt.shape} != pred shape {pred.shape}")
     if num_classes < 1:
         raise ValueError(f"num_classes must be >= 1, got {num_classes}")
-    if gt.dtype == np.uint8 and pred.dtype == np.uint8 and num_classes <= 14 and num_classes <= ignore_label <= 255:
-        return _confusion_uint8(gt.ravel(), pred.ravel(), num_classes, ignore_label)
+    if gt.dtype == np.uint8 and pred.dtype == np.uint8 and num_classes <= ignore_label <= 255:
+        return _confusion_uint8(gt, pred, num_classes, ignore_label)
     g = gt.ravel().astype(np.int64)
     p = pred.ravel().astype(np.int64)
     keep = g != ignore_label
@@ -57,21 +57,37 @@ def confusion_matrix(
     return counts.reshape(num_classes, num_classes + 1)
 
 
-def _confusion_uint8(g: np.ndarray, p: np.ndarray, c: int, ignore_label: int) -> np.ndarray:
-    """confusion_matrix for uint8 rasters in one uint8 pass (a whole field map is tens of millions
-    of cells: widening to int64 first made scoring one 60 m x 40 m map take 2 s instead of 0.15 s).
+_CHUNK_CELLS = 1 << 20
 
-    Row code: a class 0..c-1 keeps its id, ignore_label becomes c (dropped), anything else c + 1
-    (an error); column code: min(prediction, c); one bincount of row * (c + 1) + column.
+
+def _confusion_uint8(g: np.ndarray, p: np.ndarray, c: int, ignore_label: int) -> np.ndarray:
+    """confusion_matrix for uint8 rasters: bincounts of the 65,536 (truth, prediction) pairs, about
+    a million cells at a time, folded afterwards.
+
+    A whole field map is tens of millions of cells, mostly of one pair (unobserved soil): one
+    bincount over all of it converts to a 200 MB int64 temporary and increments one counter in a
+    dependency chain (0.5-0.9 s for the default 60 m x 40 m map); in cache-sized chunks 0.1 s.
     """
-    row = np.minimum(g, np.uint8(c + 1))
-    row[g == ignore_label] = c
-    code = row * np.uint8(c + 1) + np.minimum(p, np.uint8(c))
-    counts = np.bincount(code, minlength=(c + 2) * (c + 1)).reshape(c + 2, c + 1)
-    if counts[c + 1].any():
-        bad = np.unique(g[(g >= c) & (g != ignore_label)])[:5]
+    g2 = g.reshape(1, -1) if g.ndim == 1 else g.reshape(-1, g.shape[-1])
+    p2 = p.reshape(1, -1) if p.ndim == 1 else p.reshape(-1, p.shape[-1])
+    counts = np.zeros(65536, np.int64)
+    rows = max(1, _CHUNK_CELLS // max(1, g2.shape[1]))
+    step = _CHUNK_CELLS if g2.shape[0] == 1 else g2.shape[1]
+    for r in range(0, g2.shape[0], rows):
+        for c0 in range(0, g2.shape[1], step):
+            pair = g2[r:r + rows, c0:c0 + step].astype(np.uint16)
+            pair <<= 8
+            pair |= p2[r:r + rows, c0:c0 + step]
+            counts += np.bincount(pair.ravel(), minlength=65536)
+    counts = counts.reshape(256, 256)
+    present = np.flatnonzero(counts.sum(axis=1))
+    bad = present[(present >= c) & (present != ignore_label)][:5]
+    if bad.size:
         raise ValueError(f"confusion_matrix: ground truth has labels {bad.tolist()} outside 0..{c - 1} and {ignore_label}")
-    return counts[:c].astype(np.int64)
+    out = np.empty((c, c + 1), np.int64)
+    out[:, :c] = counts[:c, :c]
+    out[:, c] = counts[:c, c:].sum(axis=1)
+    return out
 
 
 def iou_per_class(conf: np.ndarray) -> np.ndarray:

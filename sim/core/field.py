@@ -36,13 +36,14 @@ class Field:
     license: str = ""
     bands: tuple[str, ...] = RGB_BANDS
     boundary_m: np.ndarray | None = None  # optional field polygon (x, y) in world metres
+    rgb_digest: str | None = None  # the digest of rgb, when a cache entry recorded it (else computed)
 
     @cached_property
     def data_mask(self) -> DataMask:
         """Where the field has data: inside boundary_m when given, else where labels are not IGNORE."""
         if self.boundary_m is not None:
             return DataMask.from_polygon(self.boundary_m, self.width_m, self.height_m)
-        if not (self.labels == IGNORE).any():
+        if self.labels.max(initial=0) != IGNORE:  # IGNORE is uint8's maximum: a max is 10x cheaper than ==
             return DataMask.everywhere(self.width_m, self.height_m)
         return DataMask.from_labels(self.labels, self.gsd_m, IGNORE)
 
@@ -70,7 +71,7 @@ class Field:
     @cached_property
     def digest(self) -> str:
         """Content hash of the image raster, computed once (keys texture and initialisation caches)."""
-        return array_digest(self.rgb)
+        return self.rgb_digest or array_digest(self.rgb)
 
     @property
     def rect(self) -> Rect:

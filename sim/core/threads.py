@@ -9,7 +9,8 @@ removes the spinning but costs every call on a quiet machine (35-47 ms with 2 th
 
 The root cause is oversubscription, so the fix is not to oversubscribe: before each call the
 network uses as many threads as there are cores free of other runnable threads (/proc/stat
-"procs_running", the smallest of the last few samples so that a passing blip does not count).
+"procs_running" less this process's own running threads, the smallest of the last few samples
+so that a passing blip does not count).
 With one busy sibling it runs on one thread (about 38 ms), without spinning.
 """
 from __future__ import annotations
@@ -40,6 +41,37 @@ def runnable_threads(path: str = PROC_STAT) -> int | None:
     return None
 
 
+def own_running_threads(task_dir: str = "/proc/self/task") -> int | None:
+    """This process's threads in the running state now (the calling one included; None where unknown)."""
+    try:
+        entries = list(os.scandir(task_dir))
+    except OSError:
+        return None
+    n = 0
+    for entry in entries:
+        try:
+            with open(os.path.join(entry.path, "stat")) as fh:
+                text = fh.read()
+        except OSError:  # the thread ended meanwhile
+            continue
+        if text[text.rfind(")") + 2: text.rfind(")") + 3] == "R":  # the state follows "(comm) "
+            n += 1
+    return n
+
+
+def competing_runnable_threads(path: str = PROC_STAT, task_dir: str = "/proc/self/task") -> int | None:
+    """Runnable threads system-wide, this one included but none of this process's others.
+
+    This process's own threads do not compete for the network's cores: most are the network's
+    OpenMP workers, which spin for a while after each call. Counted, they took a thread from the
+    next call on a quiet machine about one call in three."""
+    total = runnable_threads(path)
+    if total is None:
+        return None
+    own = own_running_threads(task_dir)
+    return total if own is None else max(1, total - own + 1)
+
+
 class ThreadBudget:
     """Threads for the next compute call: free cores, between 1 and `max_threads`.
 
@@ -47,7 +79,7 @@ class ThreadBudget:
     threads, taking the smallest count of the last `history` samples.
     """
 
-    def __init__(self, max_threads: int | None = None, history: int = 3, read=runnable_threads) -> None:
+    def __init__(self, max_threads: int | None = None, history: int = 3, read=competing_runnable_threads) -> None:
         self.max_threads = max(1, int(max_threads if max_threads is not None else available_cpus()))
         self._read = read
         self._recent: deque[int] = deque(maxlen=max(1, int(history)))

@@ -68,7 +68,7 @@ def fig_miou_time(rows: list[dict], path: Path) -> None:
             _plot_curve(axes[i][j], per_field.get((vehicle, fld), []), f"{fld} ({vehicle})")
         if len(fields) > 1:
             _plot_curve(axes[i][-1], averaged.get(vehicle, []), f"averaged over {len(fields)} fields ({vehicle})")
-    fig.suptitle("Field mIoU against mission time (means over seeds, error bars: standard deviation)")
+    fig.suptitle("Field mIoU against mission time\n(means over seeds, error bars: standard deviation)", fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 
@@ -133,7 +133,10 @@ def fig_gsd(rows: list[dict], path: Path, strategies: tuple[str, ...] = ("adapti
     ax.set_ylabel("per-image mIoU")
     ax.set_title("Per-image mIoU against GSD (mean ± std over all images, fields and seeds)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend()
+    if per:
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, "no completed runs of " + ", ".join(strategies), ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     _save(fig, path)
 

@@ -179,9 +179,12 @@ def write_output_files(result: MissionResult, out: Path) -> Path:
     gsd = np.array([r.gsd_cm for r in result.images])
     plot_trajectory(out / "trajectory.png", positions, caps, gsd, (result.field.width_m, result.field.height_m), title)
     fmap = result.field_map
-    shown = [label_thumbnail(labels, 1600, 1600)[0] for labels in (fmap.display_labels(), fmap.ground_truth(result.field.labels))]
-    plot_map(out / "map.png", *shown, title, (result.field.width_m, result.field.height_m))
-    np.savez_compressed(out / "map.npz", fused=shown[0], truth=shown[1])  # the same thumbnails, for sweep figures
+    maps = (fmap.display_labels(), fmap.ground_truth(result.field.labels))
+    # map.png's panels are ~650 px wide: an 800 px thumbnail keeps every shown pixel and halves
+    # matplotlib's resampling; map.npz keeps 1600 px for the sweeps' mask figures
+    plot_map(out / "map.png", *(label_thumbnail(m, 800, 800)[0] for m in maps), title, (result.field.width_m, result.field.height_m))
+    kept = [label_thumbnail(m, 1600, 1600)[0] for m in maps]
+    np.savez_compressed(out / "map.npz", fused=kept[0], truth=kept[1])
     flight.telemetry.save_npz(out / "telemetry.npz")
     flight.telemetry.save_csv(out / "telemetry.csv")
     path = out / RESULTS_FILE

@@ -48,7 +48,7 @@ import numpy as np
 
 from sim.core.classes import CLASS_NAMES, CROP, SOIL, WEED
 from sim.core.field import Field
-from sim.core.io import atomic_dir, content_key
+from sim.core.io import atomic_dir, content_key, write_json_atomic
 from sim.core.io import cache_dir as core_cache_dir
 
 GENERATOR_VERSION = 1
@@ -1239,10 +1239,16 @@ def load_or_generate(
     if meta_path.is_file():
         try:
             meta = json.loads(meta_path.read_text())
-            rgb = np.load(folder / "rgb.npy")
-            labels = np.load(folder / "labels.npy")
-            return Field(name=meta["name"], rgb=rgb, labels=labels, gsd_m=float(meta["gsd_m"]),
-                         classes={int(k): v for k, v in meta["classes"].items()}, source=meta["source"], license=meta["license"])
+            # memory-mapped, read-only: a mission reads the labels it warps and scores, and the
+            # image only when ground textures are (re)built (the default field is 384 MB)
+            rgb = np.load(folder / "rgb.npy", mmap_mode="r")
+            labels = np.load(folder / "labels.npy", mmap_mode="r")
+            field = Field(name=meta["name"], rgb=rgb, labels=labels, gsd_m=float(meta["gsd_m"]),
+                          classes={int(k): v for k, v in meta["classes"].items()}, source=meta["source"], license=meta["license"],
+                          rgb_digest=meta.get("rgb_digest"))
+            if "rgb_digest" not in meta:  # an entry from before digests were recorded: record it once
+                write_json_atomic(meta_path, {**meta, "rgb_digest": field.digest})
+            return field
         except (OSError, ValueError, KeyError) as exc:  # a damaged entry: regenerate over it
             print(f"procedural field cache entry {folder} unreadable ({exc}); regenerating")
     field = generate_field(seed, width_m, height_m, gsd_m, config)
@@ -1258,7 +1264,8 @@ def _write_cache(folder: Path, field: Field) -> None:
         np.save(tmp / "rgb.npy", field.rgb)
         np.save(tmp / "labels.npy", field.labels)
         meta = {"name": field.name, "gsd_m": field.gsd_m, "classes": {str(k): v for k, v in field.classes.items()},
-                "source": field.source, "license": field.license, "generator_version": GENERATOR_VERSION}
+                "source": field.source, "license": field.license, "generator_version": GENERATOR_VERSION,
+                "rgb_digest": field.digest}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
 
 
