@@ -112,4 +112,4 @@ def test_warmup_traces_the_shape():
     torch.manual_seed(0)
     seg = Segmenter(model=ERFNet().eval(), precision="fp32")
     assert seg.warmup(16, 24) > 0
-    assert (1, 16, 24) in seg._labellers
+    assert (1, 16, 24, seg.threads) in seg._labellers  # one graph per input shape and thread count

@@ -157,6 +157,8 @@ def test_cache_round_trip(tmp_path, small, monkeypatch) -> None:
     monkeypatch.setattr(pf, "generate_field", boom)
     second = load_or_generate(1, 4.0, 3.0, cache_dir=tmp_path)
     assert isinstance(second.rgb, np.ndarray) and not isinstance(second.rgb, np.memmap)
+    assert not second.rgb.flags.writeable and not second.labels.flags.writeable  # the cache cannot be written through
+    assert second.digest == first.digest  # recorded in the entry, not recomputed
     assert np.array_equal(second.rgb, small.rgb) and np.array_equal(second.labels, small.labels)
     assert second.name == small.name and second.gsd_m == small.gsd_m
 

@@ -1239,10 +1239,11 @@ def load_or_generate(
     if meta_path.is_file():
         try:
             meta = json.loads(meta_path.read_text())
-            # memory-mapped, read-only: a mission reads the labels it warps and scores, and the
-            # image only when ground textures are (re)built (the default field is 384 MB)
-            rgb = np.load(folder / "rgb.npy", mmap_mode="r")
-            labels = np.load(folder / "labels.npy", mmap_mode="r")
+            # memory-mapped, read-only (plain ndarrays over the mapping): a mission reads the labels
+            # it warps and scores, and the image only when ground textures are (re)built (the
+            # default field is 384 MB; reading it all took 1 s of every mission's start)
+            rgb = np.asarray(np.load(folder / "rgb.npy", mmap_mode="r"))
+            labels = np.asarray(np.load(folder / "labels.npy", mmap_mode="r"))
             field = Field(name=meta["name"], rgb=rgb, labels=labels, gsd_m=float(meta["gsd_m"]),
                           classes={int(k): v for k, v in meta["classes"].items()}, source=meta["source"], license=meta["license"],
                           rgb_digest=meta.get("rgb_digest"))
