@@ -308,6 +308,16 @@ def test_resolve_field_folder(tmp_path) -> None:
         resolve_field(f"{tmp_path / 'f'}#003")
 
 
+def test_reference_field_by_name(tmp_path, monkeypatch) -> None:
+    """--field weedmap-003: a name that is no path is looked up in the reference fields folder."""
+    monkeypatch.setenv("UAVSIM_FIELDS", str(tmp_path / "reference"))
+    save_field_folder(_field(), tmp_path / "reference" / "tiny-field")
+    monkeypatch.chdir(tmp_path)
+    assert resolve_field("tiny-field").name == "tiny"
+    with pytest.raises(FileNotFoundError, match="nor a reference field of that name"):
+        resolve_field("no-such-field")
+
+
 @pytest.mark.parametrize("spec", ["synthetic", "synthetic:x", "synthetic:1:30", "synthetic:1:30x", "synthetic:-1"])
 def test_resolve_bad_synthetic(spec) -> None:
     with pytest.raises(ValueError, match="synthetic"):

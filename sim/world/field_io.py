@@ -33,6 +33,7 @@ import numpy as np
 from sim.core.classes import CLASS_NAMES, CROP, IGNORE, SOIL, WEED
 from sim.core.field import RGB_BANDS, Field
 from sim.core.io import atomic_dir, read_json_object, to_json
+from sim.core.resources import reference_fields_dir
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
 # flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.
@@ -533,8 +534,11 @@ def _parse_spec(spec: str) -> tuple[str, tuple]:
     if "#" in spec:
         path_str, field_id = spec.rsplit("#", 1)
     path = Path(path_str).expanduser()
+    if not path.exists() and "/" not in path_str and (reference_fields_dir() / path_str).is_dir():
+        path = reference_fields_dir() / path_str  # a reference field by its name, e.g. weedmap-003
     if not path.exists():
-        raise FileNotFoundError(f"field spec {spec!r}: no such folder {path} (or use 'synthetic:SEED[:WxH]')")
+        raise FileNotFoundError(f"field spec {spec!r}: no such folder {path}, nor a reference field of that name in "
+                                f"{reference_fields_dir()} (or use 'synthetic:SEED[:WxH]')")
     if (path / "field.json").is_file():
         if field_id is not None:
             raise ValueError(f"field spec {spec!r}: '#{field_id}' only applies to WeedMap folders")
