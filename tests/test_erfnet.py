@@ -113,3 +113,23 @@ def test_warmup_traces_the_shape():
     seg = Segmenter(model=ERFNet().eval(), precision="fp32")
     assert seg.warmup(16, 24) > 0
     assert (1, 16, 24, seg.threads) in seg._labellers  # one graph per input shape and thread count
+
+
+def test_labels_do_not_depend_on_when_or_on_how_many_threads_the_graph_was_built():
+    """A graph's first run is the profiling executor's unfused one; a mission whose thread budget
+    changes mid-flight builds a new graph, and must not get other labels for it."""
+    torch.manual_seed(0)
+    seg = Segmenter(model=ERFNet().eval())
+    img = np.random.default_rng(3).integers(0, 256, (40, 56, 3), dtype=np.uint8)
+    first_labels, first_conf = seg.segment_with_confidence(img)
+    again_labels, again_conf = seg.segment_with_confidence(img)
+    before = torch.get_num_threads()
+    try:
+        seg._budget, seg.threads = None, 1
+        torch.set_num_threads(1)
+        one_labels, one_conf = seg.segment_with_confidence(img)
+    finally:
+        torch.set_num_threads(before)
+    assert (1, 40, 56, 1) in seg._labellers
+    assert np.array_equal(first_labels, again_labels) and np.array_equal(first_conf, again_conf)
+    assert np.array_equal(one_labels, again_labels) and np.array_equal(one_conf, again_conf)

@@ -308,6 +308,32 @@ def test_resolve_field_folder(tmp_path) -> None:
         resolve_field(f"{tmp_path / 'f'}#003")
 
 
+def test_decoded_field_folder_cached_and_memory_mapped(tmp_path, monkeypatch) -> None:
+    import os
+
+    import sim.world.field_io as fio
+
+    field = _field()
+    save_field_folder(field, tmp_path / "f")
+    first = resolve_field(str(tmp_path / "f"), cache_dir=tmp_path / "cache")
+    assert list((tmp_path / "cache" / "decoded-fields").iterdir())
+
+    def boom(*args, **kwargs):
+        raise AssertionError("decoded again on a cache hit")
+
+    monkeypatch.setattr(fio, "_imread", boom)
+    second = resolve_field(str(tmp_path / "f"), cache_dir=tmp_path / "cache")
+    assert np.array_equal(second.rgb, field.rgb) and np.array_equal(second.labels, field.labels)
+    assert not second.labels.flags.writeable and second.digest == first.digest
+    monkeypatch.undo()
+    # an edited file is a new entry: decoded (and checked) again
+    labels_png = tmp_path / "f" / "labels.png"
+    os.utime(labels_png, ns=(labels_png.stat().st_atime_ns, labels_png.stat().st_mtime_ns + 10**9))
+    monkeypatch.setattr(fio, "_imread", boom)
+    with pytest.raises(AssertionError, match="decoded again"):
+        resolve_field(str(tmp_path / "f"), cache_dir=tmp_path / "cache")
+
+
 def test_reference_field_by_name(tmp_path, monkeypatch) -> None:
     """--field weedmap-003: a name that is no path is looked up in the reference fields folder."""
     monkeypatch.setenv("UAVSIM_FIELDS", str(tmp_path / "reference"))

@@ -20,6 +20,7 @@ short with a warning and grey rows, so a JPEG must end with its EOI marker after
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -32,7 +33,8 @@ import numpy as np
 
 from sim.core.classes import CLASS_NAMES, CROP, IGNORE, SOIL, WEED
 from sim.core.field import RGB_BANDS, Field
-from sim.core.io import atomic_dir, read_json_object, to_json
+from sim.core.io import array_digest, atomic_dir, content_key, read_json_object, to_json
+from sim.core.io import cache_dir as core_cache_dir
 from sim.core.resources import reference_fields_dir
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
@@ -256,8 +258,14 @@ def _check_gsd(value: object, where: str) -> float:
     return float(value)
 
 
-def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) -> Field:
-    """A field from the project's folder format (field.json, rgb.png/jpg, labels.png)."""
+def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS, cache_dir: str | Path | None = None,
+                      use_cache: bool = False) -> Field:
+    """A field from the project's folder format (field.json, rgb.png/jpg, labels.png).
+
+    use_cache: keep the decoded rasters in the disk cache (cache_dir, else $UAVSIM_CACHE), keyed
+    by the files' paths, sizes and modification times, and memory-map them from there next time
+    (decoding weedmap-003's PNGs took 1.3 s of every mission's start; an edited file is a new key).
+    Every check of the folder runs either way; the label values are checked when decoded."""
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"field folder not found: {folder}")
@@ -286,16 +294,51 @@ def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS) ->
     for key, value in (("width_px", rgb_hdr.width), ("height_px", rgb_hdr.height)):
         if key in meta and meta[key] != value:
             raise ValueError(f"{meta_path}: {key} = {meta[key]!r} but {rgb_path.name} is {value} px")
-    labels = _imread(label_path, cv2.IMREAD_UNCHANGED, max_pixels, 2)
-    if labels.ndim != 2 or labels.dtype != np.uint8:
-        raise ValueError(f"{label_path}: labels must be a single-channel 8-bit PNG, got shape {labels.shape} {labels.dtype}")
-    _check_labels(labels, label_path)
-    rgb = read_rgb(rgb_path, max_pixels)
-    _check_sizes(rgb, labels, rgb_path, label_path)
+    entry = _decoded_entry(cache_dir, rgb_path, label_path) if use_cache else None
+    decoded = _read_decoded(entry) if entry is not None else None
+    if decoded is not None and decoded[0].shape[:2] != (rgb_hdr.height, rgb_hdr.width):
+        decoded = None  # not these files' rasters: decode again
+    if decoded is None:
+        labels = _imread(label_path, cv2.IMREAD_UNCHANGED, max_pixels, 2)
+        if labels.ndim != 2 or labels.dtype != np.uint8:
+            raise ValueError(f"{label_path}: labels must be a single-channel 8-bit PNG, got shape {labels.shape} {labels.dtype}")
+        _check_labels(labels, label_path)
+        rgb = read_rgb(rgb_path, max_pixels)
+        _check_sizes(rgb, labels, rgb_path, label_path)
+        digest = None
+        if entry is not None:
+            digest = array_digest(rgb)
+            with atomic_dir(entry, replace=entry.exists()) as tmp:  # a damaged entry is replaced; a racing writer may win
+                np.save(tmp / "rgb.npy", rgb)
+                np.save(tmp / "labels.npy", labels)
+                (tmp / "meta.json").write_text(to_json({"rgb_digest": digest, "rgb": str(rgb_path), "labels": str(label_path)}))
+    else:
+        rgb, labels, digest = decoded
+        _check_sizes(rgb, labels, rgb_path, label_path)
     return Field(
         name=str(meta.get("name", folder.name)), rgb=rgb, labels=labels, gsd_m=gsd, classes=classes,
-        source=str(meta.get("source", "")), license=str(meta.get("license", "")), bands=bands,
+        source=str(meta.get("source", "")), license=str(meta.get("license", "")), bands=bands, rgb_digest=digest,
     )
+
+
+def _decoded_entry(cache_dir: str | Path | None, *files: Path) -> Path:
+    """The cache folder of a field folder's decoded rasters: keyed by each file's resolved path,
+    size and modification time."""
+    stats = [(str(f.resolve()), f.stat().st_size, f.stat().st_mtime_ns) for f in files]
+    return core_cache_dir(cache_dir) / "decoded-fields" / content_key({"v": 1, "files": stats}, 24)
+
+
+def _read_decoded(entry: Path) -> tuple[np.ndarray, np.ndarray, str | None] | None:
+    """(rgb, labels, rgb digest) memory-mapped read-only from a cache entry; None when absent or unreadable."""
+    try:
+        meta = json.loads((entry / "meta.json").read_text())
+        rgb = np.asarray(np.load(entry / "rgb.npy", mmap_mode="r"))
+        labels = np.asarray(np.load(entry / "labels.npy", mmap_mode="r"))
+    except (OSError, ValueError, KeyError):
+        return None
+    if rgb.ndim != 3 or rgb.dtype != np.uint8 or labels.dtype != np.uint8 or rgb.shape[:2] != labels.shape:
+        return None
+    return rgb, labels, meta.get("rgb_digest")
 
 
 def _parse_bands(value: object, meta_path: Path) -> tuple[str, ...]:
@@ -499,7 +542,7 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
         return load_or_generate(seed, w, h, cache_dir=cache_dir, config=PRESETS[preset])
     path, field_id = where
     if kind == "folder":
-        return load_field_folder(path)
+        return load_field_folder(path, cache_dir=cache_dir, use_cache=True)
     return load_weedmap(path, field_id=field_id, gsd_m=weedmap_gsd_m)
 
 
