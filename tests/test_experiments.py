@@ -55,6 +55,9 @@ def test_builtin_protocols():
     names = {r.name for r in weedmap.runs()}
     assert {"lawnmower-1", "lawnmower-3", "adaptive", "non-adaptive", "linear"} <= names
     assert all(r.compute_time_s == weedmap.compute_time_s > 0 for r in weedmap.runs())
+    vehicles = protos["weedmap-vehicles"]
+    assert vehicles.pairs == weedmap.pairs and vehicles.vehicles == ("m210", "paper-kinematics")
+    assert {r.vehicle for r in vehicles.runs()} == {"m210", "paper-kinematics"}
     with pytest.raises(ValueError, match="neither a built-in protocol"):
         get_protocol("nonsense")
 

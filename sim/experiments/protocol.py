@@ -233,12 +233,15 @@ DEFAULT_PAIRS = [{"test": "synthetic:0", "init": "synthetic:1"}]
 
 
 def builtin_protocols() -> dict[str, Protocol]:
-    """The paper's experiment on WeedMap and on the embedded default field, each also with h_max at
-    2 cm/px ("-h2": levels 1.0-2.0, compared with the same five lawnmowers), where the lawnmower
+    """The paper's experiment on WeedMap (also under the m210 and paper-kinematics vehicles) and on
+    the embedded default field, each also with h_max at 2 cm/px ("-h2": levels 1.0-2.0, compared with the same five lawnmowers), where the lawnmower
     curve is flat enough below h_max for a descent to pay (python -m sim.experiments.oracle)."""
     specs = {
         "weedmap": {"pairs": WEEDMAP_PAIRS},
         "weedmap-h2": {"pairs": WEEDMAP_PAIRS, "levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
+        # the paper's experiment under the two other vehicle profiles; the rules are deterministic
+        # in calm air with exact state, so one seed
+        "weedmap-vehicles": {"pairs": WEEDMAP_PAIRS, "vehicles": ["m210", "paper-kinematics"], "seeds": [0]},
         "default": {"pairs": DEFAULT_PAIRS},
         "default-h2": {"pairs": DEFAULT_PAIRS, "levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
     }
