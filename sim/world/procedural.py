@@ -625,14 +625,6 @@ def _soil_and_light(
     tracks = cv2.GaussianBlur(tracks, (0, 0), max(0.8, 0.04 / wpx))
     tread = cv2.GaussianBlur(tread, (0, 0), 0.8)
 
-    def lines_f(y0: int, y1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """slits_f, tracks_f, tread_f of rows y0..y1 (float32, the blurred lines / 255 or x 0.3 / 255)."""
-        sf, tf, rf = (x[y0:y1].astype(np.float32) for x in (slits, tracks, tread))
-        sf *= f32(1.0 / 255.0)
-        tf *= f32(1.0 / 255.0)
-        rf *= f32(0.3 / 255.0)
-        return sf, tf, rf
-
     # height -> shading by the sun; albedo: clods lighter, cracks and tracks darker.  Per pixel:
     #   smooth = 1 - 0.6 tracks_f
     #   height = rel smooth - 1.2 cracks - 0.6 slits_f + tread_f
@@ -671,7 +663,7 @@ def _soil_and_light(
         cracks = cv2.LUT(crack_q[0][y0:y1], lut)
         np.maximum(cracks, f32(0.8) * cv2.LUT(crack_q[1][y0:y1], lut), out=cracks)
         cracks *= dry_w[y0:y1]
-        sf, tf, rf = lines_f(y0, y1)
+        sf, tf, rf = _lines_f(slits, tracks, tread, y0, y1)
         hs = height[y0:y1]
         hs -= f32(1.2) * cracks
         hs -= f32(0.6) * sf
@@ -741,6 +733,15 @@ class _SoilLight:
 # vertical reach (rows) of cv2.GaussianBlur(uint8, (0, 0), 1.2): its kernel is round(1.2 * 6 + 1) | 1 = 9 taps;
 # a reach of more rows than the kernel's gives the same pixels
 _GAUSS_REACH_1_2 = 6
+
+
+def _lines_f(slits: np.ndarray, tracks: np.ndarray, tread: np.ndarray, y0: int, y1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """slits_f, tracks_f, tread_f of rows y0..y1 (float32, the blurred lines / 255 or x 0.3 / 255)."""
+    sf, tf, rf = (x[y0:y1].astype(np.float32) for x in (slits, tracks, tread))
+    sf *= np.float32(1.0 / 255.0)
+    tf *= np.float32(1.0 / 255.0)
+    rf *= np.float32(0.3 / 255.0)
+    return sf, tf, rf
 
 
 def _headland_soil(layout: _Layout, cfg: FieldConfig, slits: np.ndarray, tracks: np.ndarray, f: int, gsd: float) -> None:
@@ -832,8 +833,11 @@ def _crop_plants(
         c = rows.across(np.full(len(a), k), a) + rng.normal(0, cfg.plant_lateral_jitter_m / gsd, len(a))
         u, v = rows.to_uv(a, c)
         keep = (u > -0.15 / gsd) & (u < w + 0.15 / gsd) & (v > -0.15 / gsd) & (v < h + 0.15 / gsd)
-        us.append(u[keep]); vs.append(v[keep]); ks.append(np.full(int(keep.sum()), k))
-    u = np.concatenate(us); v = np.concatenate(vs)
+        us.append(u[keep])
+        vs.append(v[keep])
+        ks.append(np.full(int(keep.sum()), k))
+    u = np.concatenate(us)
+    v = np.concatenate(vs)
     extra = None
     if layout is not None or stand is not None:
         k = np.concatenate(ks)
