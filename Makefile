@@ -11,6 +11,8 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 RUN_OUT ?= runs/default
+# the survey at 2 cm/px (sim.mission.offline_init ships its initialisation for these levels)
+RUN_LEVELS ?= 1,1.5,2
 # generated fields, textures and initialisations stay in the checkout (git-ignored)
 export UAVSIM_CACHE ?= $(CURDIR)/cache
 
@@ -35,7 +37,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(PY) -m sim.run --strategy adaptive-field --gsd-levels 1,1.5,2 --out $(RUN_OUT) --video $(RUN_OUT)/mission.mp4
+	$(PY) -m sim.run --strategy adaptive-field --gsd-levels $(RUN_LEVELS) --out $(RUN_OUT) --video $(RUN_OUT)/mission.mp4
 
 test: setup
 	$(PY) -m pytest
