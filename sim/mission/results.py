@@ -30,7 +30,6 @@ from sim.core.classes import CLASS_NAMES, label_thumbnail
 from sim.core.field import Field
 from sim.core.geometry import Rect
 from sim.core.io import atomic_dir, write_json_atomic
-from sim.mission.plots import plot_map, plot_trajectory
 from sim.mission.records import ImageRecord, MissionResult, images_per_gsd
 
 RESULTS_FILE = "results.json"
@@ -169,6 +168,8 @@ def write_outputs(result: MissionResult, out_dir: str | Path) -> Path:
 
 def write_output_files(result: MissionResult, out: Path) -> Path:
     """Figures and telemetry first, results.json last, into `out` (a staging folder of output_set)."""
+    from sim.mission.plots import plot_map, plot_trajectory  # matplotlib: 0.35 s of import, not before take-off
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     flight = result.flight
