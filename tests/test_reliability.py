@@ -215,7 +215,7 @@ def test_a_lawnmower_at_1_cm_observes_the_whole_field(tmp_path):
 
 
 def test_an_interrupted_rewrite_keeps_the_old_set_whole(tmp_path, monkeypatch, one_pixel_mission):
-    import sim.mission.results as results
+    import sim.mission.plots as plots
 
     _, result = one_pixel_mission
     out = tmp_path / "out"
@@ -226,7 +226,7 @@ def test_an_interrupted_rewrite_keeps_the_old_set_whole(tmp_path, monkeypatch, o
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt  # as if Ctrl-C came while the figures are drawn, after trajectory.png
 
-    monkeypatch.setattr(results, "plot_map", interrupted)
+    monkeypatch.setattr(plots, "plot_map", interrupted)  # results imports the figures when it draws them
     with pytest.raises(KeyboardInterrupt):
         write_outputs(result, out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
