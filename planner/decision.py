@@ -109,6 +109,27 @@ def monotone_envelope(values: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(values, axis=-1)
 
 
+def descent_candidates(
+    candidate_altitudes: Sequence[float], h_max: float, time_price_per_s: float,
+    descent_time_s: Callable[[float], float], chained_time_s: Callable[[float], float] | None,
+) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
+    """(altitudes, descent times, chained times) a rule chooses among, checked: the altitudes in
+    (0, h_max), the price finite and >= 0, every time finite and >= 0. The chained time is that of
+    a region whose row neighbour is descended at the same h' (planner.route); the descent time
+    when none is given."""
+    cands = tuple(sorted(float(h) for h in candidate_altitudes))
+    if not cands or any(not (0 < h < h_max) for h in cands):
+        raise ValueError(f"candidate_altitudes must be non-empty and in (0, h_max={h_max}), got {list(candidate_altitudes)}")
+    if not (time_price_per_s >= 0 and math.isfinite(time_price_per_s)):
+        raise ValueError(f"time_price_per_s must be a finite value >= 0 (mIoU per second), got {time_price_per_s!r}")
+    times = np.array([float(descent_time_s(h)) for h in cands])
+    chained = np.array([float(chained_time_s(h)) for h in cands]) if chained_time_s is not None else times
+    for name, t in (("descent_time_s", times), ("chained_time_s", chained)):
+        if not np.all(np.isfinite(t)) or np.any(t < 0):
+            raise ValueError(f"{name} must return finite times >= 0 s, got {t.tolist()}")
+    return cands, times, chained
+
+
 class GPDecisionRule:
     """The rule of the module docstring, with O updated online unless frozen."""
 
@@ -139,29 +160,17 @@ class GPDecisionRule:
             raise ValueError(f"i_rows must be m x 2 (dsigma, dmIoU) with m >= 1, got shape {i.shape}")
         if not (h_max > 0):
             raise ValueError(f"h_max must be > 0 m, got {h_max!r}")
-        cands = sorted(float(h) for h in candidate_altitudes)
-        if not cands or any(not (0 < h < h_max) for h in cands):
-            raise ValueError(f"candidate_altitudes must be non-empty and in (0, h_max={h_max}), got {list(candidate_altitudes)}")
-        if not (time_price_per_s >= 0 and math.isfinite(time_price_per_s)):
-            raise ValueError(f"time_price_per_s must be a finite value >= 0 (mIoU per second), got {time_price_per_s!r}")
+        self.candidates, self.times_s, self.chained_times_s = descent_candidates(
+            candidate_altitudes, h_max, time_price_per_s, descent_time_s, chained_time_s)
         if grid_size < 2:
             raise ValueError(f"grid_size must be >= 2, got {grid_size!r}")
         self.h_max = float(h_max)
-        self.candidates = tuple(cands)
         self.time_price_per_s = float(time_price_per_s)
         self.frozen = bool(frozen)
         self.min_gain = float(min_gain)
         self.sigma_min_ratio = float(sigma_min_ratio)
         self.max_points = int(max_points)
         self.random_state = int(random_state)
-        self.times_s = np.array([float(descent_time_s(h)) for h in self.candidates])
-        if not np.all(np.isfinite(self.times_s)) or np.any(self.times_s < 0):
-            raise ValueError(f"descent_time_s must return finite times >= 0 s, got {self.times_s.tolist()}")
-        # chained descents (planner.route): a region whose row neighbour is descended at the same h'
-        self.chained_times_s = (np.array([float(chained_time_s(h)) for h in self.candidates])
-                                if chained_time_s is not None else self.times_s)
-        if not np.all(np.isfinite(self.chained_times_s)) or np.any(self.chained_times_s < 0):
-            raise ValueError(f"chained_time_s must return finite times >= 0 s, got {self.chained_times_s.tolist()}")
         self.sigma_grid = np.linspace(0.0, 1.0, grid_size)
         self._o = o.copy()
         self._n_online = 0

@@ -54,7 +54,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from planner.decision import DEFAULT_MIN_GAIN, Decision
+from planner.decision import DEFAULT_MIN_GAIN, Decision, descent_candidates
 from planner.gp import StandardisedGP, fit_gp_nd
 from planner.initialisation import InitialisationData
 from sim.core.summary import RegionSummary
@@ -126,25 +126,15 @@ class FieldGainRule:
         random_state: int = 0,
     ) -> None:
         self.h_max = float(init.h_max)
-        cands = sorted(float(h) for h in candidate_altitudes)
-        if not cands or any(not (0 < h < self.h_max) for h in cands):
-            raise ValueError(f"candidate_altitudes must be non-empty and in (0, h_max={self.h_max}), got {list(candidate_altitudes)}")
-        if not (math.isfinite(time_price_per_s) and time_price_per_s >= 0):
-            raise ValueError(f"time_price_per_s must be a finite value >= 0, got {time_price_per_s!r}")
+        self.candidates, self.times_s, self.chained_times_s = descent_candidates(
+            candidate_altitudes, self.h_max, time_price_per_s, descent_time_s, chained_time_s)
         if not (math.isfinite(ucb_beta) and ucb_beta >= 0):
             raise ValueError(f"ucb_beta must be a finite value >= 0, got {ucb_beta!r}")
-        self.candidates = tuple(cands)
         self.time_price_per_s = float(time_price_per_s)
         self.frozen = bool(frozen)
         self.ucb_beta = float(ucb_beta)
         self.min_gain = float(min_gain)
         self.random_state = int(random_state)
-        self.times_s = np.array([float(descent_time_s(h)) for h in self.candidates])
-        self.chained_times_s = (np.array([float(chained_time_s(h)) for h in self.candidates])
-                                if chained_time_s is not None else self.times_s)
-        for name, t in (("descent_time_s", self.times_s), ("chained_time_s", self.chained_times_s)):
-            if not np.all(np.isfinite(t)) or np.any(t < 0):
-                raise ValueError(f"{name} must give finite times >= 0 s, got {t.tolist()}")
         self._rx, self._ry = reveal_rows(init)
         vx, vz = value_rows(init)
         if len(self._rx) == 0 or len(vz) == 0:
