@@ -109,7 +109,7 @@ def monotone_envelope(values: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(values, axis=-1)
 
 
-def descent_candidates(
+def checked_candidates(
     candidate_altitudes: Sequence[float], h_max: float, time_price_per_s: float,
     descent_time_s: Callable[[float], float], chained_time_s: Callable[[float], float] | None,
 ) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
@@ -160,7 +160,7 @@ class GPDecisionRule:
             raise ValueError(f"i_rows must be m x 2 (dsigma, dmIoU) with m >= 1, got shape {i.shape}")
         if not (h_max > 0):
             raise ValueError(f"h_max must be > 0 m, got {h_max!r}")
-        self.candidates, self.times_s, self.chained_times_s = descent_candidates(
+        self.candidates, self.times_s, self.chained_times_s = checked_candidates(
             candidate_altitudes, h_max, time_price_per_s, descent_time_s, chained_time_s)
         if grid_size < 2:
             raise ValueError(f"grid_size must be >= 2, got {grid_size!r}")

@@ -54,7 +54,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from planner.decision import DEFAULT_MIN_GAIN, Decision, descent_candidates
+from planner.decision import DEFAULT_MIN_GAIN, Decision, checked_candidates
 from planner.gp import StandardisedGP, fit_gp_nd
 from planner.initialisation import InitialisationData
 from sim.core.summary import RegionSummary
@@ -126,7 +126,7 @@ class FieldGainRule:
         random_state: int = 0,
     ) -> None:
         self.h_max = float(init.h_max)
-        self.candidates, self.times_s, self.chained_times_s = descent_candidates(
+        self.candidates, self.times_s, self.chained_times_s = checked_candidates(
             candidate_altitudes, self.h_max, time_price_per_s, descent_time_s, chained_time_s)
         if not (math.isfinite(ucb_beta) and ucb_beta >= 0):
             raise ValueError(f"ucb_beta must be a finite value >= 0, got {ucb_beta!r}")
