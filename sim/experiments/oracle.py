@@ -15,7 +15,6 @@ import json
 import sys
 
 
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.experiments.oracle", description=__doc__.splitlines()[0])
     ap.add_argument("field", help="a labelled field: a folder, a reference field's name (weedmap-a) or synthetic:SEED[:WxH]")
@@ -30,12 +29,11 @@ def main(argv: list[str] | None = None) -> int:
     from planner.coverage import coverage_plan
     from planner.oracle import oracle_curve
     from planner.timing import descent_time_s, plan_time_s
-    from sim.experiments.protocol import resolve_field_ref
     from sim.experiments.summary import Point, curve_at
     from sim.flight.simulator import CAPTURE_TOLERANCE_M
     from sim.mission.config import NOMINAL_COMPUTE_S, MissionConfig
     from sim.mission.offline_init import initialisation_data, leg_duration
-    from sim.world.field_io import resolve_field
+    from sim.world.field_io import resolve_field, resolve_field_ref
 
     try:
         try:

@@ -29,14 +29,15 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
+import tomllib
+
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM
 from planner.strategies import STRATEGY_NAMES
-from sim.core.resources import reference_fields_dir
+from sim.world.field_io import resolve_field_ref
 
 DEFAULT_SEEDS = (0, 1, 2)
 DEFAULT_COMPUTE_TIME_S = 0.1
@@ -122,14 +123,6 @@ def field_label(spec: str) -> str:
     path = Path(spec)
     label = path.name if ("/" in spec or path.is_dir()) else spec
     return re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("_") or "field"
-
-
-def resolve_field_ref(ref: str) -> str:
-    """A reference field's name ("weedmap-003") becomes its folder; anything else stays as given."""
-    if ref.startswith("synthetic") or "/" in ref:
-        return ref
-    candidate = reference_fields_dir() / ref
-    return str(candidate) if candidate.is_dir() else ref
 
 
 def _floats(value: Any, key: str, where: str) -> tuple[float, ...]:

@@ -546,6 +546,15 @@ def resolve_field(spec: str, cache_dir: str | Path | None = None, weedmap_gsd_m:
     return load_weedmap(path, field_id=field_id, gsd_m=weedmap_gsd_m)
 
 
+def resolve_field_ref(spec: str) -> str:
+    """A reference field's name ("weedmap-003") becomes its folder in $UAVSIM_FIELDS or
+    ../shared/fields, unless a path of that name exists here; anything else stays as given."""
+    if spec.startswith("synthetic") or "/" in spec or Path(spec).expanduser().exists():
+        return spec
+    candidate = reference_fields_dir() / spec
+    return str(candidate) if candidate.is_dir() else spec
+
+
 def check_field_spec(spec: str) -> None:
     """What resolve_field checks before loading anything: the syntax, seed and size of a synthetic
     spec; that a path is a field folder or a WeedMap folder. Cheap, for a command line to call
@@ -576,9 +585,7 @@ def _parse_spec(spec: str) -> tuple[str, tuple]:
     path_str, field_id = spec, None
     if "#" in spec:
         path_str, field_id = spec.rsplit("#", 1)
-    path = Path(path_str).expanduser()
-    if not path.exists() and "/" not in path_str and (reference_fields_dir() / path_str).is_dir():
-        path = reference_fields_dir() / path_str  # a reference field by its name, e.g. weedmap-003
+    path = Path(resolve_field_ref(path_str)).expanduser()
     if not path.exists():
         raise FileNotFoundError(f"field spec {spec!r}: no such folder {path}, nor a reference field of that name in "
                                 f"{reference_fields_dir()} (or use 'synthetic:SEED[:WxH]')")
