@@ -29,11 +29,10 @@ from __future__ import annotations
 import json
 import math
 import re
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
-
-import tomllib
 
 from planner.altitudes import DEFAULT_GSD_LEVELS_CM
 from planner.strategies import STRATEGY_NAMES
