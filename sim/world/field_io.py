@@ -20,7 +20,6 @@ short with a warning and grey rows, so a JPEG must end with its EOI marker after
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -36,6 +35,7 @@ from sim.core.field import RGB_BANDS, Field
 from sim.core.io import array_digest, atomic_dir, content_key, read_json_object, to_json
 from sim.core.io import cache_dir as core_cache_dir
 from sim.core.resources import reference_fields_dir
+from sim.world.raster_cache import read_rasters, write_rasters
 
 # The WeedMap orthomosaics do not state their GSD in the files.  The RedEdge-M flights were
 # flown at about 10 m; the dataset page describes the orthomosaics as ~1 cm/px, and Stache et al.
@@ -308,10 +308,7 @@ def load_field_folder(folder: str | Path, max_pixels: int = MAX_IMAGE_PIXELS, ca
         digest = None
         if entry is not None:
             digest = array_digest(rgb)
-            with atomic_dir(entry, replace=entry.exists()) as tmp:  # a damaged entry is replaced; a racing writer may win
-                np.save(tmp / "rgb.npy", rgb)
-                np.save(tmp / "labels.npy", labels)
-                (tmp / "meta.json").write_text(to_json({"rgb_digest": digest, "rgb": str(rgb_path), "labels": str(label_path)}))
+            write_rasters(entry, rgb, labels, {"rgb_digest": digest, "rgb": str(rgb_path), "labels": str(label_path)})
     else:
         rgb, labels, digest = decoded
         _check_sizes(rgb, labels, rgb_path, label_path)
@@ -329,14 +326,10 @@ def _decoded_entry(cache_dir: str | Path | None, *files: Path) -> Path:
 
 
 def _read_decoded(entry: Path) -> tuple[np.ndarray, np.ndarray, str | None] | None:
-    """(rgb, labels, rgb digest) memory-mapped read-only from a cache entry; None when absent or unreadable."""
+    """(rgb, labels, rgb digest) from a cache entry (sim.world.raster_cache); None when absent or unreadable."""
     try:
-        meta = json.loads((entry / "meta.json").read_text())
-        rgb = np.asarray(np.load(entry / "rgb.npy", mmap_mode="r"))
-        labels = np.asarray(np.load(entry / "labels.npy", mmap_mode="r"))
-    except (OSError, ValueError, KeyError):
-        return None
-    if rgb.ndim != 3 or rgb.dtype != np.uint8 or labels.dtype != np.uint8 or rgb.shape[:2] != labels.shape:
+        rgb, labels, meta = read_rasters(entry)
+    except (OSError, ValueError):
         return None
     return rgb, labels, meta.get("rgb_digest")
 

@@ -35,7 +35,6 @@ of their own.
 """
 from __future__ import annotations
 
-import json
 import math
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -48,8 +47,9 @@ import numpy as np
 
 from sim.core.classes import CLASS_NAMES, CROP, SOIL, WEED
 from sim.core.field import Field
-from sim.core.io import atomic_dir, content_key, write_json_atomic
 from sim.core.io import cache_dir as core_cache_dir
+from sim.core.io import content_key, write_json_atomic
+from sim.world.raster_cache import read_rasters, write_rasters
 
 GENERATOR_VERSION = 1
 DEFAULT_WIDTH_M = 60.0
@@ -1242,12 +1242,7 @@ def load_or_generate(
     meta_path = folder / "meta.json"
     if meta_path.is_file():
         try:
-            meta = json.loads(meta_path.read_text())
-            # memory-mapped, read-only (plain ndarrays over the mapping): a mission reads the labels
-            # it warps and scores, and the image only when ground textures are (re)built (the
-            # default field is 384 MB; reading it all took 1 s of every mission's start)
-            rgb = np.asarray(np.load(folder / "rgb.npy", mmap_mode="r"))
-            labels = np.asarray(np.load(folder / "labels.npy", mmap_mode="r"))
+            rgb, labels, meta = read_rasters(folder)
             field = Field(name=meta["name"], rgb=rgb, labels=labels, gsd_m=float(meta["gsd_m"]),
                           classes={int(k): v for k, v in meta["classes"].items()}, source=meta["source"], license=meta["license"],
                           rgb_digest=meta.get("rgb_digest"))
@@ -1257,21 +1252,11 @@ def load_or_generate(
         except (OSError, ValueError, KeyError) as exc:  # a damaged entry: regenerate over it
             print(f"procedural field cache entry {folder} unreadable ({exc}); regenerating")
     field = generate_field(seed, width_m, height_m, gsd_m, config)
-    _write_cache(folder, field)
+    write_rasters(folder, field.rgb, field.labels, {
+        "name": field.name, "gsd_m": field.gsd_m, "classes": {str(k): v for k, v in field.classes.items()},
+        "source": field.source, "license": field.license, "generator_version": GENERATOR_VERSION,
+        "rgb_digest": field.digest})
     return field
-
-
-def _write_cache(folder: Path, field: Field) -> None:
-    """Write the entry as a whole (a temporary folder renamed into place); a damaged entry is
-    replaced, and a concurrent writer that finished first keeps its (identical) entry."""
-    replace = folder.exists()
-    with atomic_dir(folder, replace=replace) as tmp:
-        np.save(tmp / "rgb.npy", field.rgb)
-        np.save(tmp / "labels.npy", field.labels)
-        meta = {"name": field.name, "gsd_m": field.gsd_m, "classes": {str(k): v for k, v in field.classes.items()},
-                "source": field.source, "license": field.license, "generator_version": GENERATOR_VERSION,
-                "rgb_digest": field.digest}
-        (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
 
 
 def class_fractions(labels: np.ndarray) -> dict[str, float]:
