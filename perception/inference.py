@@ -191,9 +191,6 @@ class Segmenter:
         self._core = core.to(self._dtype)
         self._labellers: dict[tuple[int, int, int, int], nn.Module] = {}
 
-    def _key(self, x: torch.Tensor) -> tuple[int, int, int, int]:
-        return (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads)
-
     def _labeller_for(self, x: torch.Tensor) -> nn.Module:
         """The image-to-labels graph for this input shape and thread count: traced and frozen on
         first use (jit).
@@ -202,7 +199,7 @@ class Segmenter:
         were compiled with, so a graph built on 2 threads still ran on 2 after the budget dropped
         to 1 (with one busy sibling process: 244 ms an image instead of 41 ms, its threads spinning
         at every barrier for a core the sibling held)."""
-        key = self._key(x)
+        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads)
         mod = self._labellers.get(key)
         if mod is None:
             pad_h, pad_w = pad_amounts(key[1], key[2])
@@ -211,6 +208,9 @@ class Segmenter:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     mod = torch.jit.freeze(torch.jit.trace(mod.eval(), x, check_trace=False))
+                # the first run is the profiling executor's unfused one, whose labels differ from the
+                # fused graph's in a few pixels: results must not depend on when a graph was built
+                mod(x)
             self._labellers[key] = mod
         return mod
 
@@ -247,11 +247,7 @@ class Segmenter:
         self._set_threads()
         x = torch.from_numpy(np.ascontiguousarray(images))
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
-            fresh = self.jit and self._key(x) not in self._labellers
-            labeller = self._labeller_for(x)
-            if fresh:  # a new graph's first run is the profiling executor's unfused one, whose labels
-                labeller(x)  # differ from the fused graph's in a few pixels: results must not depend on when it was built
-            labels, confidence = labeller(x)
+            labels, confidence = self._labeller_for(x)(x)
         labels, confidence = labels.numpy(), confidence.numpy()
         return (labels[0], confidence[0]) if single else (labels, confidence)
 
