@@ -17,6 +17,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
+
 CACHE_ENV = "UAVSIM_CACHE"
 """Environment variable that moves the cache folder (generated fields, textures, initialisations)."""
 
@@ -93,7 +95,10 @@ def to_json(data: object) -> str:
 
 
 def finite_or_none(value: object) -> object:
-    """Replace non-finite floats by None, recursively through dicts, lists and tuples."""
+    """Replace non-finite floats by None, recursively through dicts, lists and tuples (numpy
+    scalars and arrays become plain numbers and lists first, so a float32 NaN is caught too)."""
+    if isinstance(value, (np.generic, np.ndarray)):
+        value = value.tolist()
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
@@ -105,8 +110,6 @@ def finite_or_none(value: object) -> object:
 
 def json_default(value: object) -> object:
     """json.dumps default: numpy scalars and arrays, paths."""
-    import numpy as np
-
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
@@ -156,8 +159,6 @@ def content_key(payload: dict, length: int = 24) -> str:
 
 def array_digest(array, length: int = 20) -> str:
     """Content hash of a numpy array, shape and dtype included."""
-    import numpy as np
-
     h = hashlib.sha1(f"{array.shape}|{array.dtype}".encode())
     h.update(np.ascontiguousarray(array))
     return h.hexdigest()[:length]

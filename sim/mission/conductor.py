@@ -42,15 +42,9 @@ FLIGHT_STAGE = "during the flight"
 
 
 def decision_row(decision) -> dict:
-    """A decision as results.json keeps it: descend, the altitude and the rule's reasons (gains, prices)."""
-    def plain(v):
-        if isinstance(v, (list, tuple)):
-            return [plain(x) for x in v]
-        if isinstance(v, (np.floating, np.integer)):
-            return v.item()
-        return v
-    return {"descend": decision.descend, "altitude_m": decision.altitude_m,
-            **{k: plain(v) for k, v in decision.details.items()}}
+    """A decision as results.json keeps it: descend, the altitude and the rule's reasons (gains,
+    prices; numpy values become plain ones when written, sim.core.io.finite_or_none)."""
+    return {"descend": decision.descend, "altitude_m": decision.altitude_m, **decision.details}
 
 
 class MissionObserver(Protocol):
