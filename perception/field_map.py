@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
-from sim.core.classes import IGNORE, UNOBSERVED
+from sim.core.classes import IGNORE, UNOBSERVED, label_thumbnail
 from sim.core.field import Field
 
 _OUTSIDE = 255  # border value of the warp: cell centre outside the image
@@ -148,12 +148,22 @@ class FieldMap:
         return field_labels[k // 2 : gh * k : k, k // 2 : gw * k : k]
 
     def observed_fraction(self) -> float:
-        """Share of the cells with ground truth (all cells without it) that some image has seen."""
+        """Share of the cells with ground truth (all cells without it) that some image has seen
+        (counted in place: the map has ~24 M cells at the default 1 cm, and the video asks at
+        every capture)."""
         seen = self.labels != UNOBSERVED
         if self.labelled is None:
             return float(seen.mean())
-        n = int(self.labelled.sum())
-        return float((seen & self.labelled).sum() / n) if n else 0.0
+        n = np.count_nonzero(self.labelled)
+        return np.count_nonzero(np.logical_and(seen, self.labelled, out=seen)) / n if n else 0.0
+
+    def display_thumbnail(self, max_width: int, max_height: int) -> tuple[np.ndarray, int]:
+        """(thumbnail, stride): label_thumbnail of display_labels(), without its full-size temporary
+        (the display labels of the sampled cells only)."""
+        thumb, step = label_thumbnail(self.labels, max_width, max_height)
+        if self.labelled is None:
+            return thumb, step
+        return np.where(self.labelled[step // 2::step, step // 2::step], thumb, np.uint8(IGNORE)), step
 
     def display_labels(self) -> np.ndarray:
         """The map for showing: cells without ground truth (no data) as IGNORE, never-seen as UNOBSERVED."""

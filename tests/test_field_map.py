@@ -8,7 +8,7 @@ import pytest
 
 from perception.field_map import FieldMap, cell_from_image, footprint_bbox
 from sim.core.camera import CameraModel, image_to_ground
-from sim.core.classes import IGNORE, UNOBSERVED
+from sim.core.classes import IGNORE, UNOBSERVED, label_thumbnail
 from sim.core.field import Field
 from sim.core.pose import Pose
 
@@ -130,3 +130,18 @@ def test_no_data_cells_are_not_scored_counted_or_shown_as_map():
     assert (shown[:, 10:] == IGNORE).all() and (shown[:, :10] == 0).all()
     fm.add(np.ones((10, 20), np.uint8), np.eye(3), 0.2)  # a coarser image: the map keeps the finer labels
     assert (fm.display_labels()[:, 10:] == IGNORE).all()
+
+
+@pytest.mark.parametrize("cell_px, labelled", [(1, False), (1, True), (2, True)])
+def test_display_thumbnail_is_the_thumbnail_of_the_display_labels(cell_px, labelled) -> None:
+    rng = np.random.default_rng(1)
+    fmap = FieldMap(1003, 1777, cell_px)
+    fmap.labels[:] = rng.choice(np.array([0, 1, 2, UNOBSERVED], np.uint8), size=fmap.labels.shape)
+    if labelled:
+        fmap.labelled = rng.random(fmap.labels.shape) < 0.8
+    thumb, step = fmap.display_thumbnail(640, 360)
+    expected, expected_step = label_thumbnail(fmap.display_labels(), 640, 360)
+    assert step == expected_step and np.array_equal(thumb, expected)
+    seen = fmap.labels != UNOBSERVED
+    expected_observed = float(seen.mean()) if fmap.labelled is None else float((seen & fmap.labelled).sum() / fmap.labelled.sum())
+    assert fmap.observed_fraction() == expected_observed

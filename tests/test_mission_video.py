@@ -9,10 +9,9 @@ import pytest
 
 from perception.field_map import FieldMap
 from sim.core.capture import Capture
-from sim.core.classes import UNOBSERVED, label_thumbnail
 from sim.core.field import Field
 from sim.core.pose import Pose
-from sim.mission.mission_video import CAPTURE_HOLD_FRAMES, FRAME_SIZE, PANEL_H, PANEL_W, MissionVideo, map_thumbnail
+from sim.mission.mission_video import CAPTURE_HOLD_FRAMES, FRAME_SIZE, PANEL_H, PANEL_W, MissionVideo
 from sim.mission.video import VideoWriter
 
 av = pytest.importorskip("av")
@@ -28,19 +27,6 @@ def _field() -> Field:
     labels = rng.integers(0, 3, (200, 300), dtype=np.uint8)
     labels[:, :20] = 255  # no data
     return Field(name="test", rgb=rng.integers(0, 256, (200, 300, 3), dtype=np.uint8), labels=labels, gsd_m=0.05)
-
-
-@pytest.mark.parametrize("cell_px, labelled", [(1, False), (1, True), (2, True)])
-def test_map_thumbnail_is_the_display_thumbnail(cell_px, labelled) -> None:
-    rng = np.random.default_rng(1)
-    fmap = FieldMap(1003, 1777, cell_px)
-    fmap.labels[:] = rng.choice(np.array([0, 1, 2, UNOBSERVED], np.uint8), size=fmap.labels.shape)
-    if labelled:
-        fmap.labelled = rng.random(fmap.labels.shape) < 0.8
-    thumb, step, observed = map_thumbnail(fmap, 640, 360)
-    expected, expected_step = label_thumbnail(fmap.display_labels(), 640, 360)
-    assert step == expected_step and np.array_equal(thumb, expected)
-    assert observed == fmap.observed_fraction()
 
 
 def test_writer_repeats_frames(tmp_path) -> None:

@@ -19,7 +19,7 @@ import pybullet as p
 
 from perception.field_map import FieldMap
 from sim.core.capture import Capture
-from sim.core.classes import IGNORE, UNOBSERVED, colourise, label_thumbnail
+from sim.core.classes import colourise
 from sim.core.field import Field
 from sim.mission.video import VideoWriter
 
@@ -49,23 +49,6 @@ def fit_panel(image: np.ndarray, width: int = PANEL_W, height: int = PANEL_H, ou
     else:
         cv2.resize(image, (nw, nh), dst=panel[y0:y0 + nh, x0:x0 + nw], interpolation=interp)
     return panel
-
-
-def map_thumbnail(field_map: FieldMap, max_width: int = PANEL_W, max_height: int = PANEL_H) -> tuple[np.ndarray, int, float]:
-    """(thumbnail, stride, observed fraction) of the fused map for showing.
-
-    The same as label_thumbnail(field_map.display_labels(), ...) and field_map.observed_fraction(),
-    but without a full-size temporary: the display labels of the sampled cells only, and a count
-    of the observed cells (the map has ~24 M cells at the default 1 cm; this runs at every capture).
-    """
-    labels, labelled = field_map.labels, field_map.labelled
-    thumb, step = label_thumbnail(labels, max_width, max_height)
-    seen = labels != UNOBSERVED
-    if labelled is None:
-        return thumb, step, float(seen.mean())
-    thumb = np.where(labelled[step // 2::step, step // 2::step], thumb, np.uint8(IGNORE))
-    n = np.count_nonzero(labelled)
-    return thumb, step, (np.count_nonzero(np.logical_and(seen, labelled, out=seen)) / n) if n else 0.0
 
 
 def label_panel(panel: np.ndarray, text: str) -> np.ndarray:
@@ -135,7 +118,8 @@ class MissionVideo:
             self._map_base[:] = 0
             self._map_px = None
             return
-        thumb, step, observed = map_thumbnail(field_map)
+        thumb, step = field_map.display_thumbnail(PANEL_W, PANEL_H)
+        observed = field_map.observed_fraction()
         fit_panel(colourise(thumb), out=self._map_base)
         scale, _, _, x0, y0 = fit_geometry(thumb.shape[1], thumb.shape[0])
         self._map_px = (scale / (field_map.cell_px * step), x0, y0, scale)

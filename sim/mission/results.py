@@ -180,12 +180,16 @@ def write_output_files(result: MissionResult, out: Path) -> Path:
     gsd = np.array([r.gsd_cm for r in result.images])
     plot_trajectory(out / "trajectory.png", positions, caps, gsd, (result.field.width_m, result.field.height_m), title)
     fmap = result.field_map
-    maps = (fmap.display_labels(), fmap.ground_truth(result.field.labels))
+    truth = fmap.ground_truth(result.field.labels)
+
+    def thumbnails(size: int) -> tuple[np.ndarray, np.ndarray]:
+        return fmap.display_thumbnail(size, size)[0], label_thumbnail(truth, size, size)[0]
+
     # map.png's panels are ~650 px wide: an 800 px thumbnail keeps every shown pixel and halves
     # matplotlib's resampling; map.npz keeps 1600 px for the sweeps' mask figures
-    plot_map(out / "map.png", *(label_thumbnail(m, 800, 800)[0] for m in maps), title, (result.field.width_m, result.field.height_m))
-    kept = [label_thumbnail(m, 1600, 1600)[0] for m in maps]
-    np.savez_compressed(out / "map.npz", fused=kept[0], truth=kept[1])
+    plot_map(out / "map.png", *thumbnails(800), title, (result.field.width_m, result.field.height_m))
+    fused, truth_shown = thumbnails(1600)
+    np.savez_compressed(out / "map.npz", fused=fused, truth=truth_shown)
     flight.telemetry.save_npz(out / "telemetry.npz")
     flight.telemetry.save_csv(out / "telemetry.csv")
     path = out / RESULTS_FILE
