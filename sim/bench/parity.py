@@ -38,6 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from sim.cli import gsd_levels
 from sim.core.camera import CameraModel
 from sim.core.field import Field
 from sim.core.io import cache_dir as core_cache_dir
@@ -289,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.bench.parity", description=__doc__.split("\n\n")[0])
     ap.add_argument("--fields", default=None, help="comma-separated field specs (default: " + ", ".join(default_fields()) + ")")
     ap.add_argument("--poses", type=int, default=10, help="poses per GSD level and field (default 10)")
-    ap.add_argument("--levels", default=",".join(map(str, LEVELS_CM)), help="GSD levels in cm/px")
+    ap.add_argument("--levels", type=gsd_levels, default=LEVELS_CM, help="GSD levels in cm/px, comma separated")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--before", action="store_true", help="also TinyRenderer with the plain LOD levels (before the fix)")
     ap.add_argument("--mission", action="store_true", help="also fly the CI mission with each renderer and compare decisions")
@@ -304,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
 
         segmenter = Segmenter()
         segmenter.warmup()
-        levels = tuple(float(x) for x in args.levels.split(","))
+        levels = args.levels
         for spec in (args.fields.split(",") if args.fields else default_fields()):
             res = measure_field(spec, segmenter, levels_cm=levels, poses=args.poses, before=args.before, seed=args.seed)
             print_field(res)

@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from perception.inference import Segmenter
     from perception.weights import weights_for_bands
-    from planner.altitudes import altitude_levels
+    from planner.altitudes import altitude_levels, parse_gsd_levels
     from planner.coverage import coverage_plan
     from planner.oracle import oracle_curve
     from planner.timing import descent_time_s, plan_time_s
@@ -37,9 +37,9 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         try:
-            levels_cm = tuple(float(g) for g in args.gsd_levels.split(",")) if args.gsd_levels else None
-        except ValueError:
-            raise ValueError(f"--gsd-levels: expected comma-separated GSDs in cm/px, got {args.gsd_levels!r}") from None
+            levels_cm = parse_gsd_levels(args.gsd_levels) if args.gsd_levels else None
+        except ValueError as exc:
+            raise ValueError(f"--gsd-levels: {exc}") from None
         spec = resolve_field_ref(args.field)
         config = MissionConfig(field=spec, vehicle=args.vehicle,
                                **({"gsd_levels_cm": levels_cm} if levels_cm else {}))

@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     from perception.weights import weights_for_bands
-    from planner.altitudes import altitude_levels
+    from planner.altitudes import altitude_levels, parse_gsd_levels
     from sim.mission.config import DEFAULT_GSD_LEVELS_CM, DEFAULT_INIT_FIELD_SPEC
     from sim.world.field_io import resolve_field
 
@@ -201,11 +201,15 @@ def main(argv: list[str] | None = None) -> int:
                          f"{','.join(f'{g:g}' for g in DEFAULT_GSD_LEVELS_CM)} and {MAKE_RUN_LEVELS})")
     ap.add_argument("--out", type=Path, default=assets_dir(), help="folder to write to (default: the assets)")
     args = ap.parse_args(argv)
+    try:  # every level set, before anything loads
+        level_sets = [altitude_levels(CameraModel(), parse_gsd_levels(text))
+                      for text in args.gsd_levels or [",".join(f"{g:g}" for g in DEFAULT_GSD_LEVELS_CM), MAKE_RUN_LEVELS]]
+    except ValueError as exc:
+        ap.error(f"--gsd-levels: {exc}")
     field = resolve_field(args.init_field)
-    level_sets = args.gsd_levels or [",".join(f"{g:g}" for g in DEFAULT_GSD_LEVELS_CM), MAKE_RUN_LEVELS]
     segmenter = Segmenter(weights_for_bands(field.bands))
-    for text in level_sets:
-        levels = altitude_levels(CameraModel(), tuple(float(g) for g in text.split(",")))
+    for levels in level_sets:
+        text = ",".join(f"{g:g}" for g in levels.gsd_cm)
         for renderer in args.renderers.split(","):
             data, _ = initialisation_data(field, levels, segmenter, renderer=renderer)
             with World(field, renderer=renderer) as world:
