@@ -26,13 +26,11 @@ def main(argv: list[str] | None = None) -> int:
     from perception.inference import Segmenter
     from perception.weights import weights_for_bands
     from planner.altitudes import altitude_levels, parse_gsd_levels
-    from planner.coverage import coverage_plan
     from planner.oracle import oracle_curve
-    from planner.timing import descent_time_s, plan_time_s
+    from planner.timing import descent_time_s
     from sim.experiments.summary import Point, curve_at
-    from sim.flight.simulator import CAPTURE_TOLERANCE_M
     from sim.mission.config import NOMINAL_COMPUTE_S, MissionConfig
-    from sim.mission.offline_init import initialisation_data, leg_duration
+    from sim.mission.offline_init import initialisation_data, lawnmower_time_s, leg_duration
     from sim.world.field_io import resolve_field, resolve_field_ref
 
     try:
@@ -50,8 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     leg = leg_duration(config.limits)
-    lm_times = [plan_time_s(coverage_plan(config.camera, field.data_mask, h, margin_m=CAPTURE_TOLERANCE_M), leg,
-                            NOMINAL_COMPUTE_S) for h in levels.altitudes_m]
+    lm_times = [lawnmower_time_s(config.camera, field, h, leg, NOMINAL_COMPUTE_S) for h in levels.altitudes_m]
     lm_gains = data.lawnmower_gains()
     descents = [descent_time_s(config.camera, leg, levels.h_max, h, NOMINAL_COMPUTE_S) for h in levels.altitudes_m[:-1]]
     steps = oracle_curve(data, descents, lm_times[-1])

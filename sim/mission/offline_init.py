@@ -140,6 +140,12 @@ def leg_duration(limits: TrajectoryLimits):
     return lambda a, b: Leg(a, b, 0.0, 0.0, limits).duration_s
 
 
+def lawnmower_time_s(camera: CameraModel, field: Field, altitude_m: float, leg_s, per_image_s: float) -> float:
+    """Mission time of the whole-field lawnmower at altitude_m over the field's data, priced with
+    the flight's leg durations (planner.timing) and per_image_s of compute at every image."""
+    return plan_time_s(coverage_plan(camera, field.data_mask, altitude_m, margin_m=CAPTURE_TOLERANCE_M), leg_s, per_image_s)
+
+
 def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Field | None,
                    segmenter: Segmenter, log: Callable[[str], None]) -> tuple[Strategy, dict]:
     """The mission's strategy, initialised offline on `init_field` (None for the lawnmower), and a
@@ -152,12 +158,11 @@ def build_strategy(config: MissionConfig, levels: AltitudeLevels, init_field: Fi
     per_image = config.compute_time_s if config.compute_time_s is not None else NOMINAL_COMPUTE_S
     camera, leg_s, h_max = config.camera, leg_duration(config.limits), levels.h_max
     n_regions = len(data.regions)
+    at_h_max = lawnmower_time_s(camera, init_field, h_max, leg_s, per_image)
 
     def lawnmower_extra_time_s(h: float) -> float:
         """Extra time per h_max region of covering the init field at h instead of h_max."""
-        lm = [plan_time_s(coverage_plan(camera, init_field.data_mask, a, margin_m=CAPTURE_TOLERANCE_M), leg_s, per_image)
-              for a in (h, h_max)]
-        return (lm[0] - lm[1]) / n_regions
+        return (lawnmower_time_s(camera, init_field, h, leg_s, per_image) - at_h_max) / n_regions
 
     if variant_of(config.strategy).chain:  # a row's first chosen region opens its low pass, the others chain
         opening = lambda h: opening_descent_time_s(camera, leg_s, h_max, h, per_image)  # noqa: E731
