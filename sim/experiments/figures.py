@@ -20,20 +20,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
 
-from sim.core.classes import CROP, IGNORE, LABEL_COLOURS, SOIL, UNOBSERVED, WEED, colourise  # noqa: E402
-from sim.core.io import atomic_path  # noqa: E402
+from sim.core.classes import colourise  # noqa: E402
 from sim.experiments.summary import Point, average_over_fields, lawnmower_curve, points_by_field  # noqa: E402
+from sim.mission.plots import class_legend_handles, save_figure  # noqa: E402
 
 PATH_RUNS = ("lawnmower-1", "lawnmower-3", "non-adaptive", "adaptive")
 MARKERS = "osD^v<>pP*Xh"
-
-
-def _save(fig, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
 
 
 def _plot_curve(ax, pts: list[Point], title: str) -> None:
@@ -69,8 +62,7 @@ def fig_miou_time(rows: list[dict], path: Path) -> None:
         if len(fields) > 1:
             _plot_curve(axes[i][-1], averaged.get(vehicle, []), f"averaged over {len(fields)} fields ({vehicle})")
     fig.suptitle("Field mIoU against mission time\n(means over seeds, error bars: standard deviation)", fontsize=10)
-    fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def _seed0_dirs(rows: list[dict], vehicle: str, fld: str) -> dict[str, Path]:
@@ -109,8 +101,7 @@ def fig_paths(rows: list[dict], path: Path) -> None:
         ax.set_zlabel("altitude (m)", fontsize=8)
         ax.tick_params(labelsize=7)
     fig.suptitle(f"Flown paths on {first[1]} ({first[0]}), seed 0; brown: the field's extent")
-    fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def fig_gsd(rows: list[dict], path: Path, strategies: tuple[str, ...] = ("adaptive", "non-adaptive")) -> None:
@@ -137,8 +128,7 @@ def fig_gsd(rows: list[dict], path: Path, strategies: tuple[str, ...] = ("adapti
         ax.legend()
     else:
         ax.text(0.5, 0.5, "no completed runs of " + ", ".join(strategies), ha="center", va="center", transform=ax.transAxes)
-    fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def fig_masks(rows: list[dict], path: Path) -> None:
@@ -164,12 +154,10 @@ def fig_masks(rows: list[dict], path: Path) -> None:
         ax.set_xlabel("x east (m)", fontsize=8)
         ax.tick_params(labelsize=7)
     axes[0][0].set_ylabel("y north (m)", fontsize=8)
-    names = {SOIL: "soil", CROP: "crop", WEED: "weed", UNOBSERVED: "never observed", IGNORE: "no data"}
-    fig.legend(handles=[Patch(facecolor=LABEL_COLOURS[k] / 255.0, edgecolor="0.3", label=v) for k, v in names.items()],
-               loc="lower center", ncol=5, fontsize=8, frameon=False)
+    fig.legend(handles=class_legend_handles(), loc="lower center", ncol=5, fontsize=8, frameon=False)
     fig.suptitle(f"Ground truth and fused maps on {first[1]} ({first[0]}), seed 0", fontsize=10)
     fig.tight_layout(rect=(0, 0.07, 1, 1))
-    _save(fig, path)
+    save_figure(fig, path, tight=False)
 
 
 def write_figures(rows: list[dict], out: Path) -> list[Path]:

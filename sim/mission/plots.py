@@ -40,7 +40,7 @@ def plot_trajectory(
     ax.set_zlabel("altitude (m)")
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_map(path: str | Path, predicted: np.ndarray, truth: np.ndarray, title: str,
@@ -55,17 +55,23 @@ def plot_map(path: str | Path, predicted: np.ndarray, truth: np.ndarray, title: 
         ax.set_title(name)
         ax.set_xlabel("x east (m)")
         ax.set_ylabel("y north (m)")
-    names = {SOIL: "soil", CROP: "crop", WEED: "weed", UNOBSERVED: "never observed", IGNORE: "no data"}
-    handles = [Patch(facecolor=LABEL_COLOURS[k] / 255.0, edgecolor="0.3", label=v) for k, v in names.items()]
+    handles = class_legend_handles()
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False)
     fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    _save(fig, path, tight=False)
+    save_figure(fig, path, tight=False)
 
 
-def _save(fig: plt.Figure, path: str | Path, tight: bool = True) -> None:
+def class_legend_handles() -> list[Patch]:
+    """Legend entries of a label map: the three classes, never observed and no data."""
+    names = {SOIL: "soil", CROP: "crop", WEED: "weed", UNOBSERVED: "never observed", IGNORE: "no data"}
+    return [Patch(facecolor=LABEL_COLOURS[k] / 255.0, edgecolor="0.3", label=v) for k, v in names.items()]
+
+
+def save_figure(fig: plt.Figure, path: str | Path, tight: bool = True, **savefig_kwargs) -> None:
+    """Write the figure atomically (format from the suffix, png without one) and close it."""
     if tight:
         fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png")
+        fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png", **savefig_kwargs)
     plt.close(fig)
