@@ -100,3 +100,10 @@ def test_fly_resume_failure_and_outputs(tmp_path, monkeypatch, capsys):
     assert all(r.get("resumed") for r in rows2 if r["status"] == "completed")
     for run_dir, mtime in stamp.items():
         assert (out / run_dir.split(str(out) + "/")[1] / "results.json").stat().st_mtime_ns == mtime
+
+
+@pytest.mark.parametrize("seeds", ["-1", "4294967296", "a,b"])
+def test_bad_seeds_on_the_command_line_are_refused_before_any_run(tmp_path, seeds, capsys):
+    rc = main(["--protocol", "default", "--out", str(tmp_path / "out"), "--seeds", seeds, "--no-progress"])
+    assert rc == 2 and "--seeds" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "runs.jsonl").exists()

@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim.experiments.protocol import builtin_protocols, get_protocol, select
+from sim.experiments.protocol import builtin_protocols, check_seeds, get_protocol, select
 
 EXIT_BAD_INPUT = 2
 
@@ -38,7 +38,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.seeds:
             from dataclasses import replace
 
-            protocol = replace(protocol, seeds=tuple(int(s) for s in args.seeds.split(",")))
+            try:
+                seeds = [int(s) for s in args.seeds.split(",")]
+            except ValueError:
+                raise ValueError(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
+            protocol = replace(protocol, seeds=check_seeds(seeds, "--seeds"))
         if args.workers < 1:
             raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
         if args.out.exists() and not args.out.is_dir():

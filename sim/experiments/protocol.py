@@ -141,6 +141,14 @@ def _strings(value: Any, key: str, where: str) -> tuple[str, ...]:
     return tuple(value)
 
 
+def check_seeds(seeds: Any, what: str) -> tuple[int, ...]:
+    """A non-empty list of integer seeds 0 .. 2**32 - 1 (what numpy and scikit-learn accept)."""
+    if not isinstance(seeds, (list, tuple)) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
+                                                                    and 0 <= s < 2**32 for s in seeds):
+        raise ValueError(f"{what} must be a non-empty list of integers 0 .. 2**32 - 1, got {seeds!r}")
+    return tuple(seeds)
+
+
 def protocol_from_dict(data: dict, where: str, default_name: str = "protocol") -> Protocol:
     """Check a protocol's keys and values; errors name the file (`where`) and the key."""
     if not isinstance(data, dict):
@@ -166,11 +174,7 @@ def protocol_from_dict(data: dict, where: str, default_name: str = "protocol") -
         if key in data:
             kw[key] = _floats(data[key], key, where)
     if "seeds" in data:
-        seeds = data["seeds"]
-        if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
-                                                                  and 0 <= s < 2**32 for s in seeds):
-            raise ValueError(f"{where}: seeds must be a non-empty list of integers 0 .. 2**32 - 1, got {seeds!r}")
-        kw["seeds"] = tuple(seeds)
+        kw["seeds"] = check_seeds(data["seeds"], f"{where}: seeds")
     if "compute_time_s" in data:
         ct = data["compute_time_s"]
         if isinstance(ct, bool) or not isinstance(ct, (int, float)) or not (math.isfinite(ct) and ct >= 0):
