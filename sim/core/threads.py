@@ -54,8 +54,8 @@ def own_running_threads(task_dir: str = "/proc/self/task") -> int | None:
                 text = fh.read()
         except OSError:  # the thread ended meanwhile
             continue
-        if text[text.rfind(")") + 2: text.rfind(")") + 3] == "R":  # the state follows "(comm) "
-            n += 1
+        state_at = text.rfind(")") + 2  # the state follows "(comm) "
+        n += text[state_at:state_at + 1] == "R"
     return n
 
 
