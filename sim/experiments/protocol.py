@@ -326,7 +326,8 @@ DEFAULT_PAIRS = [{"test": "synthetic:0", "init": "synthetic:1"}]
 
 
 def builtin_specs() -> dict[str, dict]:
-    """The paper's experiment on WeedMap (also under the m210 and paper-kinematics vehicles) and on
+    """The paper's experiment on WeedMap (also under the m210 and paper-kinematics vehicles, scored on
+    weed IoU, and with the RedEdge-M's full sensor) and on
     the embedded default field, each also with h_max at 2 cm/px ("-h2": levels 1.0-2.0, compared with
     the same five lawnmowers), where the lawnmower curve is flat enough below h_max for a descent to
     pay (python -m sim oracle)."""
@@ -336,6 +337,10 @@ def builtin_specs() -> dict[str, dict]:
         # the paper's experiment under the two other vehicle profiles; the rules are deterministic
         # in calm air with exact state, so one seed
         "weedmap-vehicles": {"pairs": WEEDMAP_PAIRS, "vehicles": ["m210", "paper-kinematics"], "seeds": [0]},
+        # the paper's experiment scored on weed IoU (what the paper says it maximises: the classes of
+        # interest), and flown with the RedEdge-M's own 1280 x 960 sensor (GSD 1-3 cm/px at 14-43 m)
+        "weedmap-weed": {"pairs": WEEDMAP_PAIRS, "objective": "weed", "seeds": [0]},
+        "weedmap-rededge": {"pairs": WEEDMAP_PAIRS, "camera": "rededge-m", "seeds": [0]},
         "default": {"pairs": DEFAULT_PAIRS},
         "default-h2": {"pairs": DEFAULT_PAIRS, "gsd_levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
     }
