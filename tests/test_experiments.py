@@ -60,6 +60,8 @@ def test_builtin_protocols():
     vehicles = protos["weedmap-vehicles"]
     assert vehicles.pairs == weedmap.pairs and vehicles.vehicles == ("m210", "paper-kinematics")
     assert {r.config.vehicle for r in vehicles.runs()} == {"m210", "paper-kinematics"}
+    assert {r.config.objective for r in protos["weedmap-weed"].runs()} == {"weed"}
+    assert {r.config.camera for r in protos["weedmap-rededge"].runs()} == {"rededge-m"}
     with pytest.raises(ValueError, match="neither a built-in protocol"):
         get_protocol("nonsense")
 
