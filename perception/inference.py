@@ -1,8 +1,10 @@
-"""CPU inference: ERFNet weights -> H x W uint8 labels (0 soil, 1 crop, 2 weed) per RGB image.
+"""Inference: ERFNet weights -> H x W uint8 labels (0 soil, 1 crop, 2 weed) per RGB image.
 
 Speed on CPU comes from these, all checked to keep the labels of the fp32 network
 (>= 99 % of pixels, see tests/test_erfnet.py):
-- bf16 where the CPU has native bf16 matrix units (AMX-BF16 / AVX512-BF16 via oneDNN); the
+- bf16 where it is faster here: precision="auto" measures fp32 against bf16 on the first input
+  shape and caches the choice per machine (perception.precision); oneDNN's own claim of bf16
+  support is not enough, as CPUs without AVX512-BF16 / AMX emulate it 4x slower than fp32. The
   network is cast to bf16 as a whole, which is faster than autocast because no per-op casts remain;
 - TorchScript trace + freeze per input shape (folds BatchNorm into the convolutions, fuses ReLUs);
 - oneDNN Graph fusion of the traced graph (convolution + bias + ReLU + add chains run as fused
@@ -10,6 +12,7 @@ Speed on CPU comes from these, all checked to keep the labels of the fp32 networ
   fp32. TorchScript's switch is process-wide, so it is on only around this Segmenter's own calls;
 - channels_last memory format;
 - subnormal floats flushed to zero (perception.weights also zeroes subnormal weights).
+device="cuda" (or "auto" where torch sees a GPU) runs the same graph on the GPU.
 Input normalisation comes from the weights metadata, never from here.
 """
 from __future__ import annotations
@@ -18,20 +21,24 @@ import contextlib
 import copy
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from perception import precision as _precision
 from perception.erfnet import ERFNet, pad_amounts
 from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation, weights_bands
 from sim.core.field import RGB_BANDS
 from sim.core.threads import ThreadBudget
 
-PRECISIONS = ("auto", "bf16", "fp32")
+PRECISIONS = _precision.PRECISIONS
+DEVICES = ("auto", "cpu", "cuda")
+DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 # Subnormal floats flushed to zero (FTZ/DAZ) for this process. Trained weights leave some
 # activations subnormal, which the CPU computes in microcode (fp32 inference took 0.30 s per image
@@ -50,12 +57,32 @@ def cpu_supports_bf16() -> bool:
 
 
 def resolve_precision(precision: str) -> str:
-    """'auto' -> 'bf16' where the CPU supports it natively, else 'fp32'."""
+    """'auto' -> 'bf16' where oneDNN claims bf16 support, else 'fp32': the training's guess
+    (bf16 autocast, perception.training.train). Inference measures instead (perception.precision)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if precision == "auto":
         return "bf16" if cpu_supports_bf16() else "fp32"
     return precision
+
+
+def resolve_device(device: str, cuda_available: bool | None = None) -> str:
+    """'auto' -> 'cuda' where torch sees a GPU, else 'cpu'; 'cuda' without one is an error."""
+    if device not in DEVICES:
+        raise ValueError(f"device: expected one of {', '.join(DEVICES)}, got {device!r}")
+    available = torch.cuda.is_available() if cuda_available is None else bool(cuda_available)
+    if device == "cuda" and not available:
+        why = "this torch is built without CUDA" if torch.version.cuda is None else "no GPU is visible"
+        raise ValueError(f"device 'cuda': torch {torch.__version__} sees no CUDA GPU ({why}); "
+                         f"use device cpu or auto")
+    return "cuda" if device == "cuda" or (device == "auto" and available) else "cpu"
+
+
+def precision_candidates(device: str) -> tuple[str, ...]:
+    """The precisions worth measuring on this device: bf16 only where it runs at all."""
+    if device == "cuda":
+        return ("fp32", "bf16") if torch.cuda.is_bf16_supported() else ("fp32",)
+    return ("fp32", "bf16") if cpu_supports_bf16() else ("fp32",)
 
 
 def onednn_fusion_available() -> bool:
@@ -141,11 +168,19 @@ def _check_image(img: Any, index: int) -> np.ndarray:
 
 
 class Segmenter:
-    """Segments 3-band images with ERFNet on the CPU.
+    """Segments 3-band images with ERFNet on the CPU (or a CUDA GPU).
 
     Segmenter(weights=None) loads DEFAULT_WEIGHTS; Segmenter(model=net, normalisation=...) wraps
     an in-memory network (e.g. a random init in tests or the net being trained). `bands` names
     the image channels the weights expect (from their metadata; red/green/blue for a model).
+
+    precision "auto" is settled by perception.precision: at once where no measurement is needed
+    (an explicit value, $UAVSIM_PRECISION, a device without bf16), else on the first input shape
+    (warmup() or the first call), from the cache or a measurement of at most about 3 s. Until
+    then `precision` reads "auto". `precision_reason` says why (results.json records it);
+    `forced_by` words where an explicit precision came from. `cache_dir` holds the measured
+    choices (default: sim.core.io.cache_dir()); `candidates` and `timer` replace the device's
+    candidates and the measurement's clock (tests).
     """
 
     def __init__(
@@ -159,6 +194,11 @@ class Segmenter:
         precision: str = "auto",
         jit: bool = True,
         onednn_fusion: bool = True,
+        device: str = "cpu",
+        forced_by: str = "the precision argument",
+        cache_dir: str | Path | None = None,
+        candidates: Sequence[str] | None = None,
+        timer: Callable[[], float] = time.perf_counter,
     ) -> None:
         if model is not None and weights is not None:
             raise ValueError("give either weights (a file) or model (in memory), not both")
@@ -176,20 +216,96 @@ class Segmenter:
         self.normalisation = validate_normalisation(norm, "Segmenter normalisation")
         if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
+        self.device = resolve_device(device)
         # fixed threads, or (None) as many as there are free cores at each call (sim.core.threads)
         self._budget = None if threads is not None else ThreadBudget()
         self.max_threads = int(threads) if threads is not None else self._budget.max_threads
         self.threads = self.max_threads
         torch.set_num_threads(self.threads)
-        self.precision = resolve_precision(precision)
         self.jit = bool(jit)
-        self.onednn_fusion = self.jit and bool(onednn_fusion) and onednn_fusion_available()
+        self.onednn_fusion = self.jit and bool(onednn_fusion) and onednn_fusion_available() and self.device == "cpu"
         self.num_classes = int(model.num_classes)
         core = _Core(copy.deepcopy(model)).eval()
-        core = core.to(memory_format=torch.channels_last)
-        self._dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
-        self._core = core.to(self._dtype)
+        self._cores: dict[str, nn.Module] = {"fp32": core.to(memory_format=torch.channels_last).to(self.device)}
         self._labellers: dict[tuple[int, int, int, int], nn.Module] = {}
+        self.cache_dir = cache_dir
+        self._candidates = tuple(candidates) if candidates is not None else precision_candidates(self.device)
+        for p in self._candidates:
+            if p not in DTYPES:
+                raise ValueError(f"candidates: expected precisions of {', '.join(DTYPES)}, got {p!r}")
+        self._timer = timer
+        self.precision = "auto"
+        self.precision_reason = ""
+        self.precision_choice: _precision.Choice | None = None
+        choice = _precision.preselect(precision, self._candidates, forced_by)
+        if choice is not None:
+            self._apply(choice)
+
+    # ------------------------------------------------------------------ precision
+    def _apply(self, choice: _precision.Choice) -> None:
+        self.precision_choice = choice
+        self.precision = choice.precision
+        self.precision_reason = choice.reason
+        self._dtype = DTYPES[choice.precision]
+        self._cores = {choice.precision: self._core_for(choice.precision)}  # the other copy is freed
+
+    def _core_for(self, precision: str) -> nn.Module:
+        core = self._cores.get(precision)
+        if core is None:
+            core = copy.deepcopy(self._cores["fp32"]).to(DTYPES[precision])
+            self._cores[precision] = core
+        return core
+
+    @property
+    def _core(self) -> nn.Module:
+        return self._cores[self.precision]
+
+    def _settle_precision(self, x: torch.Tensor) -> None:
+        """Settle precision "auto" on this input (N x H x W x 3 uint8 on the device): the cached
+        choice for this machine, else measured (the winner's graph is kept)."""
+        if self.precision_choice is not None:
+            return
+        shape = tuple(int(s) for s in x.shape[:3])
+        key = _precision.machine_key(
+            device=self.device, device_name=torch.cuda.get_device_name() if self.device == "cuda" else "",
+            weights=_precision.weights_digest(self.weights_path, self._cores["fp32"].state_dict()),
+            shape=shape, threads=self.max_threads, jit=self.jit, onednn_fusion=self.onednn_fusion)
+        choice = _precision.read_cached(key, self._candidates, self.cache_dir)
+        if choice is not None:
+            self._apply(choice)
+            return
+        with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
+            m = _precision.measure(lambda p: self._trace(p, x), lambda p, graph: self._finish(graph, x),
+                                   lambda graph: graph(x)[0].cpu().numpy(), self._candidates, self._timer)
+        best, reason = _precision.choose(m.timings_ms, m.agreement, m.rejected)
+        choice = _precision.Choice(best, reason, "measured", {p: round(t, 2) for p, t in m.timings_ms.items()},
+                                   {p: round(a, 5) for p, a in m.agreement.items()}, round(m.measure_s, 3))
+        _precision.write_cached(key, choice, self.cache_dir)
+        self._apply(choice)
+        self._labellers[(*shape, self.threads)] = m.graphs[best]
+
+    # ------------------------------------------------------------------ graphs
+    def _trace(self, precision: str, x: torch.Tensor) -> nn.Module:
+        """The image-to-labels module for this input's shape in `precision`, traced where jit (a
+        first run either way)."""
+        pad_h, pad_w = pad_amounts(int(x.shape[1]), int(x.shape[2]))
+        mod = _Labeller(self._core_for(precision), self.normalisation["mean"], self.normalisation["std"],
+                        DTYPES[precision], pad_h, pad_w).to(self.device).eval()
+        if not self.jit:
+            mod(x)
+            return mod
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return torch.jit.trace(mod, x, check_trace=False)
+
+    def _finish(self, mod: nn.Module, x: torch.Tensor) -> nn.Module:
+        """A traced module frozen and run once; the first run is the profiling executor's unfused
+        one, whose labels differ from the fused graph's in a few pixels: results must not depend
+        on when a graph was built."""
+        if self.jit:
+            mod = torch.jit.freeze(mod)
+            mod(x)
+        return mod
 
     def _labeller_for(self, x: torch.Tensor) -> nn.Module:
         """The image-to-labels graph for this input shape and thread count: traced and frozen on
@@ -202,29 +318,23 @@ class Segmenter:
         key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads)
         mod = self._labellers.get(key)
         if mod is None:
-            pad_h, pad_w = pad_amounts(key[1], key[2])
-            mod = _Labeller(self._core, self.normalisation["mean"], self.normalisation["std"], self._dtype, pad_h, pad_w)
-            if self.jit:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    mod = torch.jit.freeze(torch.jit.trace(mod.eval(), x, check_trace=False))
-                # the first run is the profiling executor's unfused one, whose labels differ from the
-                # fused graph's in a few pixels: results must not depend on when a graph was built
-                mod(x)
+            mod = self._finish(self._trace(self.precision, x), x)
             self._labellers[key] = mod
         return mod
 
     def logits(self, images: np.ndarray) -> torch.Tensor:
         """N x H x W x 3 uint8 (one size) -> N x C x H x W float32 logits (eager, for calibration)."""
-        n, h, w = images.shape[:3]
-        x = normalise_batch(images, self.normalisation["mean"], self.normalisation["std"])
+        h, w = images.shape[1:3]
+        if self.precision_choice is None:
+            self._settle_precision(torch.from_numpy(np.ascontiguousarray(images)).to(self.device))
+        x = normalise_batch(images, self.normalisation["mean"], self.normalisation["std"]).to(self.device)
         pad_h, pad_w = pad_amounts(h, w)
         if pad_h or pad_w:
             mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
             out = self._core(x.to(self._dtype))
-        return out[:, :, :h, :w].float()
+        return out[:, :, :h, :w].float().cpu()
 
     def _set_threads(self) -> None:
         if self._budget is None:
@@ -245,10 +355,11 @@ class Segmenter:
         if single:
             images = _check_image(images, 0)[None]
         self._set_threads()
-        x = torch.from_numpy(np.ascontiguousarray(images))
+        x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device)
+        self._settle_precision(x)
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
             labels, confidence = self._labeller_for(x)(x)
-        labels, confidence = labels.numpy(), confidence.numpy()
+        labels, confidence = labels.cpu().numpy(), confidence.cpu().numpy()
         return (labels[0], confidence[0]) if single else (labels, confidence)
 
     def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
