@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -280,7 +281,10 @@ class Segmenter:
         best, reason = _precision.choose(m.timings_ms, m.agreement, m.rejected)
         choice = _precision.Choice(best, reason, "measured", {p: round(t, 2) for p, t in m.timings_ms.items()},
                                    {p: round(a, 5) for p, a in m.agreement.items()}, round(m.measure_s, 3))
-        _precision.write_cached(key, choice, self.cache_dir)
+        if m.complete:
+            _precision.write_cached(key, choice, self.cache_dir)
+        else:
+            choice = dataclasses.replace(choice, reason=choice.reason + " (not cached)")
         self._apply(choice)
         self._labellers[(*shape, self.threads)] = m.graphs[best]
 

@@ -10,8 +10,11 @@ Order, first that applies:
 3. fp32 when it is the only candidate (no bf16 in oneDNN or on the GPU at all);
 4. the cached measurement for this machine (cache folder, precision/<key>.json), keyed by CPU
    model and flags, device, torch version, weights digest, input shape and thread count;
-5. a new measurement on the real input shape with the real traced graph (at most about 3 s),
-   written to that cache.
+5. a new measurement on the real input shape with the real traced graph (about 3 s at most:
+   fp32 always, the others while the budget lasts), written to that cache when every candidate
+   was measured (on a machine too busy to finish, the next run measures again).
+The fp32 graph's trace and first runs are what warm-up pays anyway when fp32 wins, and the
+winner's graph is kept, so the measuring costs the losers' runs and the timed runs.
 
 The measurement keeps the fastest candidate whose labels agree with fp32's on >= 99 % of the
 pixels of a field-like image (the rule of tests/test_erfnet.py); a lower precision must also be
@@ -203,6 +206,7 @@ class Measurement:
     rejected: dict[str, str]
     measure_s: float
     graphs: dict  # precision -> the built graph (the winner's is kept by the Segmenter)
+    complete: bool = True  # False where the budget ran out before a candidate: not worth caching
 
 
 def measure(trace: Callable[[str], object], finish: Callable[[str, object], object],
@@ -247,7 +251,8 @@ def measure(trace: Callable[[str], object], finish: Callable[[str, object], obje
         labels[p] = out
         graphs[p] = graph
     agreement = {p: float(np.mean(labels[p] == labels["fp32"])) for p in labels}
-    return Measurement(timings, agreement, rejected, timer() - start, graphs)
+    complete = not any(why.startswith("not measured") for why in rejected.values())
+    return Measurement(timings, agreement, rejected, timer() - start, graphs, complete)
 
 
 # ---------------------------------------------------------------------------------- cache
