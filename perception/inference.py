@@ -67,6 +67,10 @@ def resolve_precision(precision: str) -> str:
     return precision
 
 
+class DeviceUnavailable(ValueError):
+    """device "cuda" asked for where torch sees no GPU."""
+
+
 def resolve_device(device: str, cuda_available: bool | None = None) -> str:
     """'auto' -> 'cuda' where torch sees a GPU, else 'cpu'; 'cuda' without one is an error."""
     if device not in DEVICES:
@@ -74,8 +78,8 @@ def resolve_device(device: str, cuda_available: bool | None = None) -> str:
     available = torch.cuda.is_available() if cuda_available is None else bool(cuda_available)
     if device == "cuda" and not available:
         why = "this torch is built without CUDA" if torch.version.cuda is None else "no GPU is visible"
-        raise ValueError(f"device 'cuda': torch {torch.__version__} sees no CUDA GPU ({why}); "
-                         f"use device cpu or auto")
+        raise DeviceUnavailable(f"cuda asked for, but torch {torch.__version__} sees no CUDA GPU ({why}); "
+                                f"use cpu or auto")
     return "cuda" if device == "cuda" or (device == "auto" and available) else "cpu"
 
 

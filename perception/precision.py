@@ -138,6 +138,12 @@ def check_precision(value: str, where: str) -> str:
     return value
 
 
+def env_precision(environ: dict | None = None) -> str | None:
+    """$UAVSIM_PRECISION, checked (None where unset or empty)."""
+    env = (os.environ if environ is None else environ).get(PRECISION_ENV, "").strip()
+    return check_precision(env, f"${PRECISION_ENV}") if env else None
+
+
 def preselect(requested: str, candidates: Iterable[str], forced_by: str = "the precision argument",
               environ: dict | None = None) -> Choice | None:
     """The choice where no measurement is needed (steps 1-3 of the module docstring), else None."""
@@ -145,11 +151,9 @@ def preselect(requested: str, candidates: Iterable[str], forced_by: str = "the p
     candidates = tuple(candidates)
     if requested != "auto":
         return Choice(requested, f"forced by {forced_by}", "argument")
-    env = (os.environ if environ is None else environ).get(PRECISION_ENV, "").strip()
-    if env:
-        check_precision(env, f"${PRECISION_ENV}")
-        if env != "auto":
-            return Choice(env, f"forced by ${PRECISION_ENV}={env}", "env")
+    env = env_precision(environ)
+    if env is not None and env != "auto":
+        return Choice(env, f"forced by ${PRECISION_ENV}={env}", "env")
     if candidates == ("fp32",):
         return Choice("fp32", "fp32 only: no bf16 on this device", "only candidate")
     return None

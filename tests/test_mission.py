@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from perception.regions import observe_region, region_summary
 from perception.weights import DEFAULT_WEIGHTS, weights_for_bands
@@ -121,6 +122,17 @@ def test_bad_input_exits_non_zero_and_writes_nothing(tmp_path, capsys, argv, mes
     assert not (out / "results.json").exists()
 
 
+@pytest.mark.skipif(torch.cuda.is_available(), reason="torch sees a GPU here")
+def test_cuda_without_a_gpu_and_a_bad_precision_variable_exit_before_loading(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "out"
+    assert main(["--strategy", "lawnmower", "--device", "cuda", "--out", str(out), "--no-progress"]) == EXIT_BAD_INPUT
+    assert "--device: cuda asked for, but torch" in capsys.readouterr().err
+    monkeypatch.setenv("UAVSIM_PRECISION", "fp16")
+    assert main(["--strategy", "lawnmower", "--out", str(out), "--no-progress"]) == EXIT_BAD_INPUT
+    assert "$UAVSIM_PRECISION: expected one of auto, bf16, fp32, got 'fp16'" in capsys.readouterr().err
+    assert not (out / "results.json").exists()
+
+
 def test_unknown_strategy_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--strategy", "spiral"])
@@ -204,6 +216,7 @@ def test_tiny_mission_end_to_end(tmp_path, strategy):
     assert rc == 0
     res = json.loads((out / "results.json").read_text())
     assert res["status"] == "completed" and res["strategy"] == strategy
+    assert res["precision"] in ("fp32", "bf16") and res["precision_reason"] and res["device"] in ("cpu", "cuda")
     for key in ("miou", "miou_interest", "iou", "time_s", "analytic_flight_time_s", "waypoints", "images",
                 "images_per_gsd", "distance_m", "physics_steps", "wall_s", "per_image", "field", "seed"):
         assert key in res, key

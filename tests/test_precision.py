@@ -10,7 +10,7 @@ import torch
 
 from perception import precision as P
 from perception.erfnet import ERFNet
-from perception.inference import Segmenter, resolve_device
+from perception.inference import DeviceUnavailable, Segmenter, resolve_device
 
 CPUINFO = """processor\t: 0
 vendor_id\t: GenuineIntel
@@ -163,7 +163,7 @@ def test_cuda_without_a_gpu_is_a_clear_error():
     assert resolve_device("auto", cuda_available=False) == "cpu"
     assert resolve_device("auto", cuda_available=True) == "cuda"
     assert resolve_device("cpu", cuda_available=True) == "cpu"
-    with pytest.raises(ValueError, match="device 'cuda': .* sees no CUDA GPU"):
+    with pytest.raises(DeviceUnavailable, match="cuda asked for, but torch .* sees no CUDA GPU"):
         resolve_device("cuda", cuda_available=False)
     with pytest.raises(ValueError, match="device: expected one of auto, cpu, cuda"):
         resolve_device("tpu")

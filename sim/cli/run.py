@@ -84,6 +84,13 @@ def check_inputs(args: argparse.Namespace) -> MissionConfig:
     specs = [("--field", config.field_spec)] + ([("--init-field", config.init_field)] if config.adaptive else [])
     for option, spec in specs:
         _named(option, check_field_spec, spec)
+    from perception.precision import env_precision
+
+    env_precision()  # a bad $UAVSIM_PRECISION is an error before anything is loaded
+    if config.device == "cuda":
+        from perception.inference import resolve_device
+
+        _named("--device", resolve_device, "cuda")
     if config.weights is not None:
         from perception.weights import load_weights
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from perception.field_map import FieldMap
 from perception.fusion import BayesFusion
-from perception.inference import Segmenter
+from perception.inference import DeviceUnavailable, Segmenter
 from perception.metrics import evaluate
 from perception.regions import observe_region, region_summary
 from perception.weights import load_metadata, weights_bands, weights_for_bands
@@ -46,7 +46,7 @@ from sim.core.summary import RegionSummary
 from sim.flight.sensors import SensorNoise
 from sim.flight.simulator import CAPTURE_TOLERANCE_M, FlightDiverged, FlightSim, LegResult
 from sim.flight.wind import WindParams
-from sim.mission.config import MissionConfig
+from sim.mission.config import ConfigError, MissionConfig
 from sim.mission.observers import MissionObserver
 from sim.mission.offline_init import (
     Initialisation,
@@ -235,7 +235,8 @@ class Mission:
             scores=score_map(ep.field_map, loaded.field, self.config.eval_region_m, self.config.objective),
             stage_wall_s={**loaded.startup.totals(), **ep.clock.totals()},
             first_waypoint_s=ep.first_waypoint_s, decisions=ep.decisions,
-            precision=loaded.segmenter.precision,
+            precision=loaded.segmenter.precision, precision_reason=loaded.segmenter.precision_reason,
+            device=loaded.segmenter.device,
         )
 
     def close(self) -> None:
@@ -260,7 +261,11 @@ class Mission:
             init_field = self._init_field()
         self.stage = "while loading the network"
         with startup("start-up: network"):
-            segmenter = Segmenter(self._weights_for(field, init_field), precision=cfg.precision)
+            try:
+                segmenter = Segmenter(self._weights_for(field, init_field), precision=cfg.precision,
+                                      forced_by="--precision", device=cfg.device, cache_dir=cfg.cache_dir)
+            except DeviceUnavailable as exc:
+                raise ConfigError("device", str(exc)) from None
         self.stage = "during the offline initialisation"
         initialisation = fusion = None
         with startup("start-up: initialisation"):

@@ -43,6 +43,7 @@ MAX_WIND_MPS = 30.0
 SENSOR_NOISE = ("none", "rtk")
 RENDERERS = ("auto", "egl", "tiny")
 PRECISIONS = ("auto", "fp32", "bf16")
+DEVICES = ("auto", "cpu", "cuda")
 FUSIONS = ("finest", "bayes")
 MAX_PLAN_WAYPOINTS = 100_000
 """Most waypoints of one coverage plan. 100,000 lawnmower stops at 1 cm/px cover about 1.5 km²
@@ -376,7 +377,12 @@ class MissionConfig:
         (), check=_options, parse=parse_options, example={"min_gain": 0.002}, metavar="KEY=VALUE,...",
         help="settings of the strategy's rule beyond its registration, e.g. ucb_beta=2 (checked against the rule)")
     precision: str = setting("auto", check=_choice(*PRECISIONS), example="fp32",
-                             help="network precision: auto (bf16 where the CPU has it natively), fp32 or bf16")
+                             help="network precision: auto (the faster of fp32 and bf16 with the same labels, "
+                                  "measured once per machine and cached; $UAVSIM_PRECISION sets it where this "
+                                  "flag is auto), fp32 or bf16")
+    device: str = setting("auto", check=_choice(*DEVICES), example="cpu",
+                          help="where the network runs: auto (a CUDA GPU where torch sees one, else the CPU), "
+                               "cpu or cuda (an error without a GPU)")
 
     def __post_init__(self) -> None:
         for name, spec in settings().items():

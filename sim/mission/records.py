@@ -72,6 +72,8 @@ class MissionResult:
     first_waypoint_s: float | None = None  # wall seconds from process start to the first waypoint
     decisions: dict = dataclass_field(default_factory=dict)  # image index -> what the strategy decided there and why
     precision: str = ""  # the network's precision (perception.inference)
+    precision_reason: str = ""  # why that precision (perception.precision: measured, cached or forced)
+    device: str = ""  # where the network ran: cpu or cuda
 
 
 class StageClock:

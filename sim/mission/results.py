@@ -100,6 +100,8 @@ class MissionSummary:
     machine: str
     config: dict
     per_image: list
+    precision_reason: str = ""  # why `precision`: measured (with the times), cached, or forced (older results lack it)
+    device: str = ""  # where the network ran: cpu or cuda (older results lack it)
 
     @property
     def completed(self) -> bool:
@@ -128,7 +130,7 @@ class MissionSummary:
             max_capture_speed_mps=max((leg.capture_speed_mps for leg in legs), default=0.0),
             wall_s=result.wall_s, wall_per_stage_s=result.stage_wall_s, first_waypoint_s=result.first_waypoint_s,
             machine=f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
-            config=cfg.to_dict(),
+            config=cfg.to_dict(), precision_reason=result.precision_reason, device=result.device,
             per_image=[{**image_row(r), **({"decision": result.decisions[r.index]} if r.index in result.decisions else {})}
                        for r in result.images],
         )
@@ -141,7 +143,8 @@ class MissionSummary:
         """A results.json payload read back; ValueError naming `source` when a key is missing or wrong."""
         if not isinstance(data, dict):
             raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
-        names = [f.name for f in dataclasses.fields(cls)]
+        fields = dataclasses.fields(cls)
+        names = [f.name for f in fields if f.name in data or f.default is dataclasses.MISSING]
         missing = [n for n in names if n not in data]
         if missing:
             raise ValueError(f"{source}: not a complete mission summary (missing {', '.join(missing[:4])})")
