@@ -19,3 +19,15 @@ def test_bench_decision_reports_numbers():
     out = bench_decision(n_points=30, repeats=1)
     assert out["gp_points"] == 30
     assert all(out[k] > 0 for k in ("fit_cold_ms", "fit_warm_ms", "rule_fit_ms", "decide_ms"))
+
+
+def test_bench_says_which_machine_it_measured(capsys):
+    import json
+
+    from sim.cli.bench import main
+
+    assert main(["--only", "decision"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert isinstance(out["cpu_model"], str) and out["cpu_model"]
+    assert set(out["cpu_flags"]) <= {"amx_bf16", "avx512_bf16", "avx512_vnni", "avx512f", "avx2"}
+    assert isinstance(out["threads"], int) and out["threads"] >= 1

@@ -1,7 +1,10 @@
 """ERFNet inference on 480 x 360 images: the median, its tail over varied images, and under load.
 
-- segment_ms / segment_ms_fp32: median of one random image, fast path (bf16 where supported)
-  and fp32.
+- segment_precision / segment_precision_reason / segment_precision_measure_s: what precision
+  "auto" chose on this machine (perception.precision), why, and what measuring it cost here
+  (0 when the choice came from the cache or needed no measurement); segment_device: cpu or cuda.
+- segment_ms / segment_ms_fp32 / segment_ms_bf16: median of one random image, the chosen
+  precision, fp32, and bf16 where this device runs bf16 at all (oneDNN's claim on a CPU).
 - segment_ms_median / segment_ms_p99: over a varied set, renders of the default field at every
   GSD level and several yaws plus all-black and half-black (half no-data) images, each segmented
   several times in shuffled order, as a mission meets them.
@@ -20,7 +23,7 @@ import numpy as np
 import torch
 
 from perception.erfnet import ERFNet
-from perception.inference import Segmenter
+from perception.inference import Segmenter, precision_candidates
 from perception.weights import DEFAULT_WEIGHTS
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
@@ -75,7 +78,7 @@ def time_images(seg: Segmenter, images: list[np.ndarray], rounds: int) -> list[f
     return times
 
 
-def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: int = 3) -> dict:
+def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: int = 3, device: str = "auto") -> dict:
     """The numbers of the module docstring. Uses the shipped weights when present (speed does
     not depend on the values), else a random-initialised ERFNet."""
     path = Path(weights) if weights is not None else DEFAULT_WEIGHTS
@@ -87,8 +90,12 @@ def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: 
         kwargs = {"weights": path}
         source = str(path)
     image = np.random.default_rng(0).integers(0, 256, size=(360, 480, 3), dtype=np.uint8)
-    fast = Segmenter(precision="auto", **kwargs)
-    result: dict = {"segment_weights": source, "segment_threads": fast.max_threads, "segment_precision": fast.precision}
+    fast = Segmenter(precision="auto", device=device, **kwargs)
+    fast.warmup(*image.shape[:2])  # settles "auto" on the real shape: cached, or measured now
+    choice = fast.precision_choice
+    result: dict = {"segment_weights": source, "segment_threads": fast.max_threads, "segment_device": fast.device,
+                    "segment_precision": fast.precision, "segment_precision_reason": fast.precision_reason,
+                    "segment_precision_measure_s": choice.measure_s}
     result["segment_ms"] = round(median_segment_ms(fast, image, repeats), 2)
     images = varied_images()
     quiet = time_images(fast, images, rounds)
@@ -105,6 +112,7 @@ def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: 
     result["segment_ms_loaded"] = round(statistics.median(loaded), 2)
     result["segment_ms_loaded_p99"] = round(float(np.percentile(loaded, 99)), 2)
     result["segment_ms_loaded_ratio"] = round(result["segment_ms_loaded"] / result["segment_ms_median"], 2)
-    fp32 = Segmenter(precision="fp32", **kwargs)
-    result["segment_ms_fp32"] = round(median_segment_ms(fp32, image, repeats), 2)
+    for precision in precision_candidates(fast.device):
+        other = Segmenter(precision=precision, device=device, **kwargs)
+        result[f"segment_ms_{precision}"] = round(median_segment_ms(other, image, repeats), 2)
     return result

@@ -1,5 +1,7 @@
 """`python -m sim bench`: run the stage benchmarks in order; the last line printed is one JSON object.
 
+The machine comes first: cpu_model, cpu_flags (those of perception.precision.CPU_FLAGS it has)
+and threads (the CPUs this process may use); a speed figure is worth little without them.
 The process's peak resident memory is added at the end (the default field, its PyBullet ground,
 the flight and the network all live in this one process, as in a mission).
 """
@@ -79,7 +81,13 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"--skip: unknown stage(s) {sorted(unknown)}; expected some of {', '.join(STAGES)}")
 
-    results: dict[str, object] = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip()}
+    from perception.precision import cpu_flags, cpu_model, read_cpuinfo
+    from sim.core.threads import available_cpus
+
+    info = read_cpuinfo()
+    results: dict[str, object] = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+                                  "cpu_model": cpu_model(info), "cpu_flags": cpu_flags(info),
+                                  "threads": available_cpus()}
     started = time.perf_counter()
     for stage in STAGES:
         if stage in skip:
