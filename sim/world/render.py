@@ -2,7 +2,9 @@
 
 Two renderers:
 - "egl": PyBullet's EGL plugin (OpenGL, headless; here Mesa llvmpipe).  Hardware texture
-  filtering with mipmaps.
+  filtering with mipmaps.  The plugin renders on the EGL device that $EGL_VISIBLE_DEVICES
+  names (an EGL device index), else on the first one that initialises: an NVIDIA GPU where its
+  EGL driver is installed. Nothing here chooses for it (no GPU machine to check a choice on).
 - "tiny": PyBullet's built-in TinyRenderer (CPU).  Nearest-neighbour texture sampling without
   mipmaps (hence the LOD textures in sim.world.ground), and it samples each pixel at its corner
   (u - 0.5, v + 0.5) instead of its centre; measured on a coordinate-coded texture, this
