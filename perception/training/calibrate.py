@@ -161,10 +161,10 @@ def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir
         if key in meta:
             meta[f"{key}_uncalibrated"] = meta.pop(key)
     if val_dir is not None:
-        from perception.inference import resolve_precision
         from perception.training.train import validate
 
-        scores = validate(model, meta["input_normalisation"], val_dir, read_manifest(val_dir), resolve_precision("auto"))
+        # "auto": measured on this machine (perception.precision), as a mission would run it
+        scores = validate(model, meta["input_normalisation"], val_dir, read_manifest(val_dir), "auto")
         meta["val_scores"] = scores
         meta["val_miou_per_gsd_bin"] = {name: {b: s["miou"] for b, s in bins.items()} for name, bins in scores.items()}
         record["val_miou_per_gsd_bin"] = meta["val_miou_per_gsd_bin"]
