@@ -284,7 +284,8 @@ class Segmenter:
                                    lambda graph: graph(x)[0].cpu().numpy(), self._candidates, self._timer)
         best, reason = _precision.choose(m.timings_ms, m.agreement, m.rejected)
         choice = _precision.Choice(best, reason, "measured", {p: round(t, 2) for p, t in m.timings_ms.items()},
-                                   {p: round(a, 5) for p, a in m.agreement.items()}, round(m.measure_s, 3))
+                                   {p: round(a, 5) for p, a in m.agreement.items()}, round(m.measure_s, 3),
+                                   round(m.overhead_s(best), 3))
         if m.complete:
             _precision.write_cached(key, choice, self.cache_dir)
         else:

@@ -10,11 +10,13 @@ Order, first that applies:
 3. fp32 when it is the only candidate (no bf16 in oneDNN or on the GPU at all);
 4. the cached measurement for this machine (cache folder, precision/<key>.json), keyed by CPU
    model and flags, device, torch version, weights digest, input shape and thread count;
-5. a new measurement on the real input shape with the real traced graph (about 3 s at most:
-   fp32 always, the others while the budget lasts), written to that cache when every candidate
-   was measured (on a machine too busy to finish, the next run measures again).
-The fp32 graph's trace and first runs are what warm-up pays anyway when fp32 wins, and the
-winner's graph is kept, so the measuring costs the losers' runs and the timed runs.
+5. a new measurement on the real input shape with the real traced graph, written to that cache
+   when every candidate was measured (on a machine too busy to finish, the next run measures
+   again).
+The winner's graph is kept, so the warm-up pays nothing more for it; the measuring costs the
+timed runs and the other candidates' graphs. That is budgeted: 3 s from fp32's graph being
+built (fp32 always, the others while the budget lasts), and a candidate whose first run is
+FIRST_RUN_REJECT_RATIO times slower than fp32's is dropped before its graph is built.
 
 The measurement keeps the fastest candidate whose labels agree with fp32's on >= 99 % of the
 pixels of a field-like image (the rule of tests/test_erfnet.py); a lower precision must also be
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import math
 import os
 import time
 import warnings
@@ -43,7 +46,8 @@ MIN_AGREEMENT = 0.99
 MIN_GAIN = 0.05
 """A lower precision must be at least this much faster than fp32 to be chosen."""
 MEASURE_BUDGET_S = 3.0
-"""Timed runs stop, and later candidates are not started, once this much has passed."""
+"""Timed runs stop, and later candidates are not started, once this much has passed since fp32's
+graph was built."""
 FIRST_RUN_REJECT_RATIO = 2.0
 """A candidate whose first (tracing) run is this many times slower than fp32's is dropped
 without building its graph: emulated bf16 is 4x slower, native bf16 faster, so 2 separates them
@@ -66,7 +70,8 @@ class Choice:
     source: str  # "argument", "env", "only candidate", "measured" or "cached"
     timings_ms: dict = field(default_factory=dict)
     agreement: dict = field(default_factory=dict)
-    measure_s: float = 0.0
+    measure_s: float = 0.0  # the whole measurement (0 where none was made)
+    overhead_s: float = 0.0  # of that, beyond the winner's graph, which the warm-up builds anyway
 
 
 # ---------------------------------------------------------------------------------- machine
@@ -208,9 +213,14 @@ class Measurement:
     timings_ms: dict[str, float]
     agreement: dict[str, float]
     rejected: dict[str, str]
-    measure_s: float
+    measure_s: float  # the whole measurement
     graphs: dict  # precision -> the built graph (the winner's is kept by the Segmenter)
+    build_s: dict  # precision -> seconds to build its graph (trace, freeze, first two runs)
     complete: bool = True  # False where the budget ran out before a candidate: not worth caching
+
+    def overhead_s(self, winner: str) -> float:
+        """What the measuring cost beyond the winner's graph, which the warm-up builds anyway."""
+        return max(0.0, self.measure_s - self.build_s.get(winner, 0.0))
 
 
 def measure(trace: Callable[[str], object], finish: Callable[[str, object], object],
@@ -220,12 +230,14 @@ def measure(trace: Callable[[str], object], finish: Callable[[str, object], obje
 
     trace(precision) -> the graph, traced (its first run); finish(precision, graph) -> the graph
     made ready (frozen, first optimised run); run(graph) -> labels, computed to the end (a GPU
-    synchronised). Candidates after fp32 are skipped once `budget_s` has passed."""
+    synchronised). The budget counts from fp32's graph being built (the warm-up's cost when fp32
+    wins): timed runs stop and candidates are skipped once it has passed."""
     candidates = ["fp32"] + [p for p in candidates if p != "fp32"]
     start = timer()
-    deadline = start + budget_s
+    deadline = math.inf
     timings: dict[str, float] = {}
     first_s: dict[str, float] = {}
+    build_s: dict[str, float] = {}
     labels: dict[str, np.ndarray] = {}
     rejected: dict[str, str] = {}
     graphs: dict = {}
@@ -242,6 +254,9 @@ def measure(trace: Callable[[str], object], finish: Callable[[str, object], obje
             continue
         graph = finish(p, graph)
         run(graph)  # the profiling executor optimises on the second run
+        build_s[p] = timer() - t0
+        if p == "fp32":
+            deadline = timer() + budget_s
         times = []
         out = None
         for _ in range(TIMED_RUNS):
@@ -256,7 +271,7 @@ def measure(trace: Callable[[str], object], finish: Callable[[str, object], obje
         graphs[p] = graph
     agreement = {p: float(np.mean(labels[p] == labels["fp32"])) for p in labels}
     complete = not any(why.startswith("not measured") for why in rejected.values())
-    return Measurement(timings, agreement, rejected, timer() - start, graphs, complete)
+    return Measurement(timings, agreement, rejected, timer() - start, graphs, build_s, complete)
 
 
 # ---------------------------------------------------------------------------------- cache
@@ -277,7 +292,7 @@ def read_cached(key: dict, candidates: Iterable[str], folder: str | Path | None 
         return None
     date = str(data.get("measured_at", ""))[:10]
     return Choice(data["precision"], f"cached {date}: {data.get('reason', '')}", "cached",
-                  dict(data.get("timings_ms", {})), dict(data.get("agreement", {})), 0.0)
+                  dict(data.get("timings_ms", {})), dict(data.get("agreement", {})))
 
 
 def write_cached(key: dict, choice: Choice, folder: str | Path | None = None) -> Path | None:

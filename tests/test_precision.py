@@ -91,7 +91,9 @@ def test_measure_drops_a_candidate_slow_at_its_first_run_and_respects_the_budget
     assert m.complete  # bf16 was dropped on its merits: worth caching
     assert "first run" in m.rejected["bf16"]
     assert clock[0] == pytest.approx(0.1 * (1 + 1 + P.TIMED_RUNS) + 0.4)
-    cost["fp32"] = 3.5  # one fp32 run spends the whole budget: bf16 is not even started
+    assert m.build_s["fp32"] == pytest.approx(0.2)
+    assert m.overhead_s("fp32") == pytest.approx(0.1 * P.TIMED_RUNS + 0.4)  # beyond the warm-up's graph
+    cost["fp32"] = 3.5  # one timed fp32 run spends the whole budget: bf16 is not even started
     m = P.measure(step, lambda p, g: g, lambda g: (step(g), labels)[1], ("fp32", "bf16"), timer=lambda: clock[0])
     assert len(m.timings_ms) == 1 and "budget" in m.rejected["bf16"]
     assert not m.complete  # a machine too busy to finish is not cached

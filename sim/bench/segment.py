@@ -1,8 +1,9 @@
 """ERFNet inference on 480 x 360 images: the median, its tail over varied images, and under load.
 
-- segment_precision / segment_precision_reason / segment_precision_measure_s: what precision
-  "auto" chose on this machine (perception.precision), why, and what measuring it cost here
-  (0 when the choice came from the cache or needed no measurement); segment_device: cpu or cuda.
+- segment_precision / segment_precision_reason: what precision "auto" chose on this machine
+  (perception.precision) and why; segment_precision_measure_s / _overhead_s: what measuring it
+  took here, all and beyond the warm-up (0 when the choice came from the cache or needed no
+  measurement); segment_device: cpu or cuda.
 - segment_ms / segment_ms_fp32 / segment_ms_bf16: median of one random image, the chosen
   precision, fp32, and bf16 where this device runs bf16 at all (oneDNN's claim on a CPU).
 - segment_ms_median / segment_ms_p99: over a varied set, renders of the default field at every
@@ -95,7 +96,8 @@ def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: 
     choice = fast.precision_choice
     result: dict = {"segment_weights": source, "segment_threads": fast.max_threads, "segment_device": fast.device,
                     "segment_precision": fast.precision, "segment_precision_reason": fast.precision_reason,
-                    "segment_precision_measure_s": choice.measure_s}
+                    "segment_precision_measure_s": choice.measure_s,
+                    "segment_precision_overhead_s": choice.overhead_s}
     result["segment_ms"] = round(median_segment_ms(fast, image, repeats), 2)
     images = varied_images()
     quiet = time_images(fast, images, rounds)
