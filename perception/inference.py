@@ -281,7 +281,8 @@ class Segmenter:
             return
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
             m = _precision.measure(lambda p: self._trace(p, x), lambda p, graph: self._finish(graph, x),
-                                   lambda graph: graph(x)[0].cpu().numpy(), self._candidates, self._timer)
+                                   lambda graph: graph(x)[0].cpu().numpy(), self._candidates, self._timer,
+                                   probe=self._prober(x))
         best, reason = _precision.choose(m.timings_ms, m.agreement, m.rejected)
         choice = _precision.Choice(best, reason, "measured", {p: round(t, 2) for p, t in m.timings_ms.items()},
                                    {p: round(a, 5) for p, a in m.agreement.items()}, round(m.measure_s, 3),
@@ -292,6 +293,24 @@ class Segmenter:
             choice = dataclasses.replace(choice, reason=choice.reason + " (not cached)")
         self._apply(choice)
         self._labellers[(*shape, self.threads)] = m.graphs[best]
+
+    def _prober(self, x: torch.Tensor) -> Callable[[str], None]:
+        """probe(precision): the encoder's first three blocks (about a seventh of the network's work,
+        at full and half resolution), eager on an input of x's padded shape, run twice so the
+        second run's time is the kernels' and not their creation's."""
+        n, h, w = int(x.shape[0]), int(x.shape[1]), int(x.shape[2])
+        pad_h, pad_w = pad_amounts(h, w)
+        inp = torch.randn(n, 3, h + pad_h, w + pad_w, generator=torch.Generator().manual_seed(0))
+        inp = inp.contiguous(memory_format=torch.channels_last).to(self.device)
+
+        def probe(precision: str) -> None:
+            enc = self._core_for(precision).encoder
+            xp = inp.to(DTYPES[precision])
+            for _ in range(2):
+                out = enc.layers[1](enc.layers[0](enc.initial_block(xp)))
+                out.float().sum().item()  # computed to the end (a GPU synchronised)
+
+        return probe
 
     # ------------------------------------------------------------------ graphs
     def _trace(self, precision: str, x: torch.Tensor) -> nn.Module:

@@ -15,8 +15,8 @@ Order, first that applies:
    again).
 The winner's graph is kept, so the warm-up pays nothing more for it; the measuring costs the
 timed runs and the other candidates' graphs. That is budgeted: 3 s from fp32's graph being
-built (fp32 always, the others while the budget lasts), and a candidate whose first run is
-FIRST_RUN_REJECT_RATIO times slower than fp32's is dropped before its graph is built.
+built (fp32 always, the others while the budget lasts), and a candidate REJECT_RATIO times
+slower than fp32 in a probe of the first layers is dropped before anything of it is built.
 
 The measurement keeps the fastest candidate whose labels agree with fp32's on >= 99 % of the
 pixels of a field-like image (the rule of tests/test_erfnet.py); a lower precision must also be
@@ -48,10 +48,11 @@ MIN_GAIN = 0.05
 MEASURE_BUDGET_S = 3.0
 """Timed runs stop, and later candidates are not started, once this much has passed since fp32's
 graph was built."""
-FIRST_RUN_REJECT_RATIO = 2.0
-"""A candidate whose first (tracing) run is this many times slower than fp32's is dropped
-without building its graph: emulated bf16 is 4x slower, native bf16 faster, so 2 separates them
-and keeps an emulating CPU's measurement short."""
+REJECT_RATIO = 2.0
+"""A candidate this many times slower than fp32 in the probe (the network's first layers, eager,
+at the real shape) or in its first (tracing) run is dropped without building its graph: emulated
+bf16 is 4x slower, native bf16 faster, so 2 separates them and keeps an emulating CPU's
+measurement short."""
 TIMED_RUNS = 3
 CPU_FLAGS = ("amx_bf16", "avx512_bf16", "avx512_vnni", "avx512f", "avx2")
 """The /proc/cpuinfo flags that decide how fast bf16 and fp32 convolutions are."""
@@ -225,17 +226,21 @@ class Measurement:
 
 def measure(trace: Callable[[str], object], finish: Callable[[str, object], object],
             run: Callable[[object], np.ndarray], candidates: Iterable[str],
-            timer: Timer = time.perf_counter, budget_s: float = MEASURE_BUDGET_S) -> Measurement:
+            timer: Timer = time.perf_counter, budget_s: float = MEASURE_BUDGET_S,
+            probe: Callable[[str], None] | None = None) -> Measurement:
     """Time each candidate (fp32 first) and compare its labels with fp32's.
 
     trace(precision) -> the graph, traced (its first run); finish(precision, graph) -> the graph
     made ready (frozen, first optimised run); run(graph) -> labels, computed to the end (a GPU
-    synchronised). The budget counts from fp32's graph being built (the warm-up's cost when fp32
-    wins): timed runs stop and candidates are skipped once it has passed."""
+    synchronised); probe(precision): a small part of the network at the real shape, timed before
+    anything is built (a candidate REJECT_RATIO times slower there than fp32 is dropped at once).
+    The budget counts from fp32's graph being built (the warm-up's cost when fp32 wins): timed
+    runs stop and candidates are skipped once it has passed."""
     candidates = ["fp32"] + [p for p in candidates if p != "fp32"]
     start = timer()
     deadline = math.inf
     timings: dict[str, float] = {}
+    probe_s: dict[str, float] = {}
     first_s: dict[str, float] = {}
     build_s: dict[str, float] = {}
     labels: dict[str, np.ndarray] = {}
@@ -245,10 +250,18 @@ def measure(trace: Callable[[str], object], finish: Callable[[str, object], obje
         if p != "fp32" and timer() > deadline:
             rejected[p] = f"not measured: the {budget_s:.0f} s budget was spent"
             continue
+        if probe is not None:
+            t0 = timer()
+            probe(p)
+            probe_s[p] = timer() - t0
+            if p != "fp32" and probe_s[p] > REJECT_RATIO * probe_s["fp32"]:
+                rejected[p] = (f"dropped after its probe (the first layers: {1000 * probe_s[p]:.0f} ms vs "
+                               f"fp32's {1000 * probe_s['fp32']:.0f} ms)")
+                continue
         t0 = timer()
         graph = trace(p)
         first_s[p] = timer() - t0
-        if p != "fp32" and first_s[p] > FIRST_RUN_REJECT_RATIO * first_s["fp32"]:
+        if p != "fp32" and first_s[p] > REJECT_RATIO * first_s["fp32"]:
             rejected[p] = (f"dropped after its first run ({1000 * first_s[p]:.0f} ms vs fp32's "
                            f"{1000 * first_s['fp32']:.0f} ms)")
             continue

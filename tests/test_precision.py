@@ -93,6 +93,11 @@ def test_measure_drops_a_candidate_slow_at_its_first_run_and_respects_the_budget
     assert clock[0] == pytest.approx(0.1 * (1 + 1 + P.TIMED_RUNS) + 0.4)
     assert m.build_s["fp32"] == pytest.approx(0.2)
     assert m.overhead_s("fp32") == pytest.approx(0.1 * P.TIMED_RUNS + 0.4)  # beyond the warm-up's graph
+    probed = []
+    m = P.measure(step, lambda p, g: g, lambda g: (step(g), labels)[1], ("fp32", "bf16"), timer=lambda: clock[0],
+                  probe=lambda p: (probed.append(p), step(p)))
+    assert probed == ["fp32", "bf16"] and "dropped after its probe" in m.rejected["bf16"]
+    assert m.overhead_s("fp32") == pytest.approx(0.1 * (1 + P.TIMED_RUNS) + 0.4)  # bf16's graph never built
     cost["fp32"] = 3.5  # one timed fp32 run spends the whole budget: bf16 is not even started
     m = P.measure(step, lambda p, g: g, lambda g: (step(g), labels)[1], ("fp32", "bf16"), timer=lambda: clock[0])
     assert len(m.timings_ms) == 1 and "budget" in m.rejected["bf16"]
