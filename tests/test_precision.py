@@ -177,3 +177,19 @@ def test_cuda_without_a_gpu_is_a_clear_error():
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="sees no CUDA GPU"):
             Segmenter(model=_net(), device="cuda")
+
+
+def test_results_written_before_precision_reason_and_device_still_read_back():
+    import dataclasses
+
+    from sim.mission.results import MissionSummary
+
+    payload = {f.name: 0 for f in dataclasses.fields(MissionSummary) if f.default is dataclasses.MISSING}
+    payload["time_s"] = {"total": 1.0, "flight": 1.0, "segmentation": 0.0, "planning": 0.0}
+    old = MissionSummary.from_dict(payload, "old.json")
+    assert (old.precision_reason, old.device) == ("", "")
+    new = MissionSummary.from_dict({**payload, "precision_reason": "forced by --precision", "device": "cpu"})
+    assert (new.precision_reason, new.device) == ("forced by --precision", "cpu")
+    del payload["precision"]
+    with pytest.raises(ValueError, match="old.json: not a complete mission summary"):
+        MissionSummary.from_dict(payload, "old.json")
