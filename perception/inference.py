@@ -181,7 +181,8 @@ class Segmenter:
 
     precision "auto" is settled by perception.precision: at once where no measurement is needed
     (an explicit value, $UAVSIM_PRECISION, a device without bf16), else on the first input shape
-    (warmup() or the first call), from the cache or a measurement of at most about 3 s. Until
+    (warmup() or the first call), from the cache or a measurement (about 3 s at most beyond the
+    warm-up's own graph). Until
     then `precision` reads "auto". `precision_reason` says why (results.json records it);
     `forced_by` words where an explicit precision came from. `cache_dir` holds the measured
     choices (default: sim.core.io.cache_dir()); `candidates` and `timer` replace the device's
