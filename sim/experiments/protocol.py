@@ -343,6 +343,8 @@ def builtin_specs() -> dict[str, dict]:
         "weedmap-rededge": {"pairs": WEEDMAP_PAIRS, "camera": "rededge-m", "seeds": [0]},
         "default": {"pairs": DEFAULT_PAIRS},
         "default-h2": {"pairs": DEFAULT_PAIRS, "gsd_levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
+        "default-h2-weed": {"pairs": DEFAULT_PAIRS, "gsd_levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM,
+                            "objective": "weed", "seeds": [0]},
     }
 
 
