@@ -1,19 +1,27 @@
 """Lawnmower coverage plans, descent sub-plans and the rectangle helpers that check them.
 
 World frame as in sim.core.camera: x east, y north, z up; the field is [0, W] x [0, H].
-All plans here fly yaw 0 (image right = east, image up = north), so a footprint is the
-axis-aligned rectangle of size CameraModel.footprint(z) centred below the waypoint.
 
-Coverage of a field (coverage_plan): a boustrophedon over the bounding box of the field's data
-(its DataMask), rows along x from the north, alternating direction. Neighbouring footprints
+Sweep direction. A plan flies along `direction_deg`, degrees counter-clockwise from east: the
+lanes run along it and every image is taken at yaw = that direction (image right along the
+lane), so a footprint is the rectangle of size CameraModel.footprint(z) centred below the
+waypoint and turned by the yaw (footprint: a Rect at multiples of 90 degrees, else an
+OrientedRect). Everything below is planned in the sweep frame (u along the lanes, v across,
+"north" = +v) and turned into the world at the end; direction 0 is the north-up plan of the
+paper. sweep_direction_deg(data) is the field's own direction: the one in which its data is
+narrowest (sim.core.geometry.min_width_rect), which flies the fewest lanes.
+
+Coverage of a field (coverage_plan): a boustrophedon over the extent of the field's data
+(its DataMask) in the sweep frame, rows along u from +v, alternating direction. Neighbouring footprints
 overlap by 2 x margin_m and the outer ones reach past the data's edges by at least margin_m, so
 that a capture up to margin_m off its waypoint (the flight's capture tolerance) still leaves no
 ground unseen; the grid is centred on the box, with just enough columns and rows for that.
 Waypoints whose footprint holds no data are left out (a WeedMap raster is half no-data), so the
 plan flies the field, not its bounding box. margin_m = 0 is the paper's tiling without overlap.
 
-Descent over a parent footprint (descent_plan): footprints of the lower altitude tile the
-parent's footprint (clipped to the field) without overlap from a start corner; the last column
+Descent over a parent footprint (descent_plan): footprints of the lower altitude, at the
+parent's yaw, tile the parent's footprint (clipped to the field: the extent, in the parent's
+frame, of the part inside the field) without overlap from a start corner; the last column
 / row may reach past the far edge. Inside the parent region the h_max image has already seen
 everything, so no margin is needed there. Sub-waypoints without data are left out too.
 """
@@ -23,7 +31,7 @@ import math
 
 from sim.core.camera import CameraModel
 from sim.core.datamask import DataMask
-from sim.core.geometry import Rect
+from sim.core.geometry import OrientedRect, Rect, clip_to_rect, extent_along, min_width_rect
 from sim.core.pose import Pose
 
 _CORNERS = ("nw", "ne", "sw", "se")
@@ -39,6 +47,44 @@ def footprint_rect(camera: CameraModel, waypoint: Pose) -> Rect:
     if int(round(quarter)) % 2:
         fw, fh = fh, fw
     return Rect(waypoint.x - 0.5 * fw, waypoint.y - 0.5 * fh, waypoint.x + 0.5 * fw, waypoint.y + 0.5 * fh)
+
+
+def _axis_aligned(yaw: float) -> bool:
+    quarter = yaw / (0.5 * math.pi)
+    return abs(quarter - round(quarter)) <= 1e-9
+
+
+def footprint(camera: CameraModel, waypoint: Pose) -> Rect | OrientedRect:
+    """Ground seen from a waypoint at any yaw: a Rect when the yaw is a multiple of pi/2, else
+    the OrientedRect of the footprint turned by the yaw."""
+    if _axis_aligned(waypoint.yaw):
+        return footprint_rect(camera, waypoint)
+    fw, fh = camera.footprint(waypoint.z)
+    return OrientedRect(waypoint.x, waypoint.y, fw, fh, waypoint.yaw)
+
+
+def to_world(u: float, v: float, z: float, angle: float, origin: tuple[float, float] = (0.0, 0.0)) -> Pose:
+    """The pose at sweep-frame (u, v) (frame turned by `angle` about `origin`), flying yaw `angle`."""
+    c, s = math.cos(angle), math.sin(angle)
+    return Pose(origin[0] + u * c - v * s, origin[1] + u * s + v * c, z, angle)
+
+
+def sweep_direction_deg(data: DataMask) -> float:
+    """The field's own sweep direction (degrees from east, in [-90, 90)): lanes along the
+    direction in which its data is narrowest; 0 for a field with no data or no area."""
+    corners = data.extreme_corners()
+    try:
+        return math.degrees(min_width_rect(corners).angle)
+    except ValueError:
+        return 0.0
+
+
+def sweep_extent(data: DataMask, direction_deg: float = 0.0) -> OrientedRect | None:
+    """The smallest rectangle along `direction_deg` holding the field's data (None without data)."""
+    corners = data.extreme_corners()
+    if not len(corners):
+        return None
+    return extent_along(corners, math.radians(direction_deg))
 
 
 def overlap_area(a: Rect, b: Rect) -> float:
@@ -108,29 +154,43 @@ def centred_positions(lo: float, hi: float, footprint_m: float, margin_m: float)
     return [first + i * spacing for i in range(n)]
 
 
-def coverage_plan(camera: CameraModel, data: DataMask, altitude_m: float, margin_m: float = 0.0) -> list[Pose]:
-    """The field's coverage plan at altitude_m (see the module docstring); empty without data."""
+def coverage_plan(camera: CameraModel, data: DataMask, altitude_m: float, margin_m: float = 0.0,
+                  direction_deg: float = 0.0) -> list[Pose]:
+    """The field's coverage plan at altitude_m along direction_deg (see the module docstring);
+    empty without data."""
     if not (margin_m >= 0):
         raise ValueError(f"coverage margin must be >= 0 m, got {margin_m!r}")
-    box = data.bounds
-    if box is None:
+    if not math.isfinite(direction_deg):
+        raise ValueError(f"coverage direction_deg must be finite, got {direction_deg!r}")
+    angle = math.radians(direction_deg)
+    extent = sweep_extent(data, direction_deg)
+    if extent is None:
         return []
+    # the extent in sweep-frame coordinates about the world origin (direction 0: data.bounds itself)
+    if angle == 0.0:
+        box = data.bounds
+        u0, u1, v0, v1 = box.x0, box.x1, box.y0, box.y1
+    else:
+        c, s = math.cos(angle), math.sin(angle)
+        mu, mv = extent.cx * c + extent.cy * s, -extent.cx * s + extent.cy * c
+        u0, u1 = mu - 0.5 * extent.width, mu + 0.5 * extent.width
+        v0, v1 = mv - 0.5 * extent.height, mv + 0.5 * extent.height
     fw, fh = camera.footprint(altitude_m)
-    xs = centred_positions(box.x0, box.x1, fw, margin_m)
-    ys = centred_positions(box.y0, box.y1, fh, margin_m)[::-1]  # north first
+    us = centred_positions(u0, u1, fw, margin_m)
+    vs = centred_positions(v0, v1, fh, margin_m)[::-1]  # "north" (+v) first
     plan: list[Pose] = []
-    for j, y in enumerate(ys):
-        row = xs if j % 2 == 0 else xs[::-1]
-        plan.extend(Pose(x, y, altitude_m) for x in row)
-    return [w for w in plan if data.any(footprint_rect(camera, w))]
+    for j, v in enumerate(vs):
+        row = us if j % 2 == 0 else us[::-1]
+        plan.extend(to_world(u, v, altitude_m, angle) for u in row)
+    return [w for w in plan if data.any(footprint(camera, w))]
 
 
 def field_lawnmower(camera: CameraModel, width_m: float, height_m: float, altitude_m: float,
-                    margin_m: float = 0.0) -> list[Pose]:
+                    margin_m: float = 0.0, direction_deg: float = 0.0) -> list[Pose]:
     """Coverage of a field with data everywhere in [0, width_m] x [0, height_m]."""
     if not (width_m > 0 and height_m > 0):
         raise ValueError(f"field size must be > 0 m, got width_m={width_m!r}, height_m={height_m!r}")
-    return coverage_plan(camera, DataMask.everywhere(width_m, height_m), altitude_m, margin_m)
+    return coverage_plan(camera, DataMask.everywhere(width_m, height_m), altitude_m, margin_m, direction_deg)
 
 
 def _path_length(points: list[tuple[float, float, float]]) -> float:
@@ -148,6 +208,8 @@ def descent_candidates(
     corner, in the order nw, ne, sw, se (clipped to `within`, without no-data stops, as there)."""
     if not (altitude_m < parent.z):
         raise ValueError(f"descent altitude {altitude_m!r} m must be below the parent waypoint's {parent.z!r} m")
+    if not _axis_aligned(parent.yaw):
+        return _turned_descent_candidates(camera, parent, altitude_m, within, data)
     rect = footprint_rect(camera, parent)
     if within is not None:
         clipped = rect.intersection(within)
@@ -158,6 +220,30 @@ def descent_candidates(
     for corner in _CORNERS:
         sub = lawnmower_over_rect(camera, rect, altitude_m, corner)
         out.append((corner, sub if data is None else [w for w in sub if data.any(footprint_rect(camera, w))]))
+    return out
+
+
+def _turned_descent_candidates(camera: CameraModel, parent: Pose, altitude_m: float, within: Rect | None,
+                               data: DataMask | None) -> list[tuple[str, list[Pose]]]:
+    """descent_candidates for a parent flown at a yaw: planned in the parent's frame (centred on
+    it, u along its yaw), over the frame's extent of the parent footprint's part inside `within`."""
+    region = footprint(camera, parent)
+    fw, fh = region.width, region.height
+    local = Rect(-0.5 * fw, -0.5 * fh, 0.5 * fw, 0.5 * fh)
+    if within is not None:
+        inside = clip_to_rect(region.corners(), within)
+        if len(inside) < 3:
+            raise ValueError(f"descent_plan: the footprint {region} of the parent does not overlap {within}")
+        u, v = region.to_local(inside[:, 0], inside[:, 1])
+        clipped = Rect(float(u.min()), float(v.min()), float(u.max()), float(v.max())).intersection(local)
+        if clipped is None:
+            raise ValueError(f"descent_plan: the footprint {region} of the parent does not overlap {within}")
+        local = clipped
+    out = []
+    for corner in _CORNERS:
+        sub = [to_world(w.x, w.y, w.z, parent.yaw, (parent.x, parent.y))
+               for w in lawnmower_over_rect(camera, local, altitude_m, corner)]
+        out.append((corner, sub if data is None else [w for w in sub if data.any(footprint(camera, w))]))
     return out
 
 

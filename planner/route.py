@@ -31,10 +31,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterator, Sequence
 
-from planner.coverage import descent_candidates, descent_plan, footprint_rect
+from planner.coverage import descent_candidates, descent_plan, footprint
 from sim.core.camera import CameraModel
 from sim.core.datamask import DataMask
-from sim.core.geometry import Rect
+from sim.core.geometry import OrientedRect, Rect
 from sim.core.pose import Pose
 
 COVERAGE, DESCENT = "coverage", "descent"
@@ -47,7 +47,7 @@ class Descent:
     """A descent under way: over which region, to which altitude, and what its stops saw so far."""
 
     parent_image: int
-    region: Rect
+    region: Rect | OrientedRect
     sigma_hmax: float
     altitude_m: float
     stops: int
@@ -101,7 +101,7 @@ def low_pass_plan(
     for parent, altitude in regions:
         subs = [sub for _, sub in descent_candidates(camera, parent, altitude, within, data) if sub]
         if not subs:
-            raise ValueError(f"low_pass_plan: the descent over {footprint_rect(camera, parent)} has no stop with data")
+            raise ValueError(f"low_pass_plan: the descent over {footprint(camera, parent)} has no stop with data")
         options.append(subs)
     # cost[c]: shortest path from start to the end of region j's sub-plan c; back[j][c]: previous corner
     cost = [_dist(start, sub[0]) + _length(sub) for sub in options[0]]
@@ -131,14 +131,20 @@ def low_pass_plan(
     return [options[j][c] for j, c in enumerate(chosen)], best
 
 
+def across(p: Pose) -> float:
+    """A waypoint's position across its sweep's lanes (y for a north-up plan, yaw 0)."""
+    return -p.x * math.sin(p.yaw) + p.y * math.cos(p.yaw)
+
+
 def coverage_rows(coverage: Sequence[Pose]) -> list[int]:
-    """Row number of each coverage waypoint: consecutive waypoints of equal y share a row."""
+    """Row number of each coverage waypoint: consecutive waypoints at the same place across the
+    lanes (equal y, north-up) share a row."""
     rows: list[int] = []
     for i, p in enumerate(coverage):
         if i == 0:
             rows.append(0)
         else:
-            rows.append(rows[-1] + (abs(p.y - coverage[i - 1].y) > _ROW_TOL_M))
+            rows.append(rows[-1] + (abs(across(p) - across(coverage[i - 1])) > _ROW_TOL_M))
     return rows
 
 
@@ -200,9 +206,9 @@ class Route:
         """Stops reached so far."""
         return self._next
 
-    def region(self, stop: Stop) -> Rect:
-        """The ground a stop's image covers (axis-aligned footprint)."""
-        return footprint_rect(self.camera, stop.pose)
+    def region(self, stop: Stop) -> Rect | OrientedRect:
+        """The ground a stop's image covers (its footprint, turned by the stop's yaw)."""
+        return footprint(self.camera, stop.pose)
 
     def descend(self, stop: Stop, altitude_m: float, parent_image: int, sigma_hmax: float) -> Descent:
         """Sequential: insert the descent over `stop`'s footprint right after it (start corner

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.core.field import RGB_BANDS, Field
-from sim.core.geometry import Rect
+from sim.core.geometry import OrientedRect, Rect
 from sim.core.pose import Pose
 
 
@@ -33,18 +33,20 @@ class Capture:
     bands: tuple[str, ...] = RGB_BANDS
 
 
-def ground_mask(field: Field, image_to_field: np.ndarray, width: int, height: int, rect: Rect) -> np.ndarray:
-    """height x width bool mask of image pixels whose centre projects inside `rect` (world metres, half-open)."""
+def ground_mask(field: Field, image_to_field: np.ndarray, width: int, height: int,
+                rect: Rect | OrientedRect) -> np.ndarray:
+    """height x width bool mask of image pixels whose centre projects inside `rect` (world metres,
+    half-open; an OrientedRect for a region flown at a yaw)."""
     a = field.pixel_to_world_matrix() @ np.asarray(image_to_field, dtype=np.float64)
     u = np.arange(width, dtype=np.float64) + 0.5
     v = np.arange(height, dtype=np.float64) + 0.5
     # nadir: the map is affine, so x and y are sums of a row term and a column term
     x = a[0, 0] * u[None, :] + a[0, 1] * v[:, None] + a[0, 2]
     y = a[1, 0] * u[None, :] + a[1, 1] * v[:, None] + a[1, 2]
-    return (x >= rect.x0) & (x < rect.x1) & (y >= rect.y0) & (y < rect.y1)
+    return rect.inside(x, y)
 
 
-def pixels_inside(capture: Capture, field: Field, rect: Rect) -> np.ndarray:
+def pixels_inside(capture: Capture, field: Field, rect: Rect | OrientedRect) -> np.ndarray:
     """H x W bool mask of a capture's pixels whose centre projects inside `rect` (world metres)."""
     h, w = capture.labels.shape
     return ground_mask(field, capture.image_to_field, w, h, rect)

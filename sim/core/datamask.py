@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.core.geometry import Rect
+from sim.core.geometry import OrientedRect, Rect
 
 DEFAULT_CELL_M = 0.05
 
@@ -80,8 +80,10 @@ class DataMask:
             return None
         return r0, r1, c0, c1
 
-    def count(self, rect: Rect) -> int:
-        """Data cells the rectangle overlaps."""
+    def count(self, rect: Rect | OrientedRect) -> int:
+        """Data cells the rectangle overlaps (an OrientedRect: cells sharing area with it, exactly)."""
+        if isinstance(rect, OrientedRect):
+            return self._count_oriented(rect)
         idx = self._index_range(rect)
         if idx is None:
             return 0
@@ -89,7 +91,42 @@ class DataMask:
         s = self._sat
         return int(s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0])
 
-    def any(self, rect: Rect) -> bool:
+    def _count_oriented(self, rect: OrientedRect) -> int:
+        box = rect.bounds
+        idx = self._index_range(box)
+        if idx is None or self.count(box) == 0:
+            return 0  # the summed-area table answers most footprints without touching the cells
+        r0, r1, c0, c1 = idx
+        k = self.cell_m
+        # separating axes of each cell square against the rectangle: x and y are the box's already,
+        # u and v are the rectangle's own (a cell's half-reach along an axis a: k/2 (|a_x| + |a_y|))
+        xs = (np.arange(c0, c1) + 0.5) * k
+        ys = self.height_m - (np.arange(r0, r1) + 0.5) * k
+        u, v = rect.to_local(xs[None, :], ys[:, None])
+        (ux, uy), (vx, vy) = rect.axes
+        hit = (np.abs(u) < 0.5 * rect.width + 0.5 * k * (abs(ux) + abs(uy))) \
+            & (np.abs(v) < 0.5 * rect.height + 0.5 * k * (abs(vx) + abs(vy)))
+        return int(np.count_nonzero(hit & self.cells[r0:r1, c0:c1]))
+
+    def extreme_corners(self) -> np.ndarray:
+        """N x 2 world corners of the first and last data cell of every row (clipped to the field):
+        their convex hull is the data's, from 8 points a row instead of 4 a cell."""
+        rows = np.flatnonzero(self.cells.any(axis=1))
+        if not len(rows):
+            return np.zeros((0, 2))
+        sub = self.cells[rows]
+        first = sub.argmax(axis=1)
+        last = sub.shape[1] - 1 - sub[:, ::-1].argmax(axis=1)
+        k = self.cell_m
+        top = np.minimum(self.height_m, self.height_m - rows * k)
+        bottom = np.maximum(0.0, self.height_m - (rows + 1) * k)
+        left = first * k
+        right = np.minimum(self.width_m, (last + 1) * k)
+        xs = np.stack([left, left, right, right], axis=1)
+        ys = np.stack([top, bottom, top, bottom], axis=1)
+        return np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
+
+    def any(self, rect: Rect | OrientedRect) -> bool:
         """Whether any ground with data lies under the rectangle."""
         return self.count(rect) > 0
 
