@@ -143,3 +143,27 @@ def test_oriented_count_is_exact_on_cells():
     across = OrientedRect(1.5, 1.5, 0.4, 0.4, math.radians(-45.0))  # in the south-west, off the diagonal
     assert data.count(along) == 8
     assert data.count(across) == 0
+
+
+def test_progress_note_estimates_mission_time_left():
+    from sim.cli.run import mission_time_left
+
+    assert mission_time_left(10, 40, 100.0) == "mission 100 s, ~300 s left"
+    assert mission_time_left(40, 40, 400.0) == "mission 400 s, ~0 s left"
+    assert mission_time_left(0, 40, 0.0) == "mission 0 s"
+
+
+def test_sweep_direction_setting_and_flag():
+    from sim.cli.run import build_parser, mission_overrides
+    from sim.mission.config import ConfigError, MissionConfig, parse_setting
+
+    assert MissionConfig().sweep_direction == 0.0
+    assert parse_setting("sweep_direction", "auto") == "auto"
+    assert parse_setting("sweep_direction", "45") == 45.0
+    with pytest.raises(ConfigError, match="--sweep-direction"):
+        parse_setting("sweep_direction", "diagonal")
+    with pytest.raises(ConfigError, match="--sweep-direction"):
+        MissionConfig(sweep_direction=math.inf)
+    args = build_parser().parse_args(["--strategy", "lawnmower", "--sweep-direction", "auto"])
+    assert mission_overrides(args)["sweep_direction"] == "auto"
+    assert MissionConfig(sweep_direction="auto").to_dict()["sweep_direction"] == "auto"

@@ -155,6 +155,20 @@ def _run(args: argparse.Namespace, state: RunState) -> int:
         return EXIT_FAILED
 
 
+BAR_FORMAT = "{desc}: {n_fmt}/{total_fmt} waypoints |{bar}| {elapsed} elapsed, {remaining} left{postfix}"
+"""The mission's progress: waypoints reached of those planned (descents add to both), wall time
+spent and left (tqdm's rate), and the mission time flown and left (mission_time_left)."""
+
+
+def mission_time_left(done: int, total: int, mission_s: float) -> str:
+    """The progress bar's mission-time note: flown so far and the time the remaining waypoints
+    take at the mean time per waypoint so far (descents not yet decided are not foreseen)."""
+    if done <= 0:
+        return f"mission {mission_s:.0f} s"
+    left = max(0, total - done) * mission_s / done
+    return f"mission {mission_s:.0f} s, ~{left:.0f} s left"
+
+
 def _fly(mission, args, state: RunState) -> int:
     """The mission inside the output set: its staging folder (beside --out) receives the outputs
     and the video when that lies inside --out; it replaces --out only when complete."""
@@ -163,12 +177,14 @@ def _fly(mission, args, state: RunState) -> int:
     from sim.mission.output_set import OutputSet
     from sim.mission.results import MissionSummary
 
-    bar = None if args.no_progress else tqdm(total=0, unit="wp", desc="mission", file=sys.stderr)
+    bar = None if args.no_progress else tqdm(total=0, unit="wp", desc="mission", file=sys.stderr, bar_format=BAR_FORMAT)
 
     def progress(done: int, total: int) -> None:
         state.images, state.planned = done, total
         if bar is not None:
             bar.total = total
+            if done > 0:
+                bar.set_postfix_str(mission_time_left(done, total, mission.time_s), refresh=False)
             bar.update(done - bar.n)
 
     mission.progress = progress

@@ -77,9 +77,11 @@ def coverage_grid(config: MissionConfig) -> tuple[int, tuple[int, int], tuple[fl
     from sim.world.field_io import resolve_field
 
     field = resolve_field(config.field_spec, cache_dir=config.cache_dir)
-    plan = coverage_plan(config.camera_model, field.data_mask, config.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
+    plan = coverage_plan(config.camera_model, field.data_mask, config.plan_altitude, margin_m=CAPTURE_TOLERANCE_M,
+                         direction_deg=config.sweep_direction_deg(field))
     lawnmower_s = plan_time_s(plan, leg_duration(config.limits), per_image_s(config))
-    return (len(plan), (coverage_rows(plan)[-1] + 1, len({round(p.x, 6) for p in plan})),
+    along = {round(p.x * np.cos(p.yaw) + p.y * np.sin(p.yaw), 6) for p in plan}  # the lanes' columns
+    return (len(plan), (coverage_rows(plan)[-1] + 1, len(along)),
             (field.width_m, field.height_m), lawnmower_s)
 
 

@@ -40,7 +40,8 @@ def lattice(config: MissionConfig):
     points = []
     for k in reversed(range(len(config.levels))):
         h = config.levels.altitudes_m[k]
-        points += [(k, p) for p in coverage_plan(config.camera_model, field.data_mask, h, margin_m=CAPTURE_TOLERANCE_M)]
+        points += [(k, p) for p in coverage_plan(config.camera_model, field.data_mask, h, margin_m=CAPTURE_TOLERANCE_M,
+                                                 direction_deg=config.sweep_direction_deg(field))]
     return points
 
 

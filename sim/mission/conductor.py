@@ -281,7 +281,8 @@ class Mission:
         clock = StageClock()
         rule = loaded.initialisation.fitted_rule() if loaded.initialisation is not None else None
         with clock("start-up: world"):
-            coverage = coverage_plan(cfg.camera_model, field.data_mask, cfg.plan_altitude, margin_m=CAPTURE_TOLERANCE_M)
+            coverage = coverage_plan(cfg.camera_model, field.data_mask, cfg.plan_altitude, margin_m=CAPTURE_TOLERANCE_M,
+                                     direction_deg=cfg.sweep_direction_deg(field))
             route = Route(coverage, cfg.camera_model, within=field.rect, data=field.data_mask,
                           chain=rule is not None and rule.chain)
             field_map = FieldMap.for_field(field, cfg.map_cell_m, loaded.fusion, resolutions(cfg))

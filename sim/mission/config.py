@@ -235,6 +235,15 @@ def _region(v: Any) -> tuple[float, float, float, float] | None:
     return x0, y0, x1, y1
 
 
+def _sweep(v: Any) -> str | float:
+    if v == "auto":
+        return v
+    if not _number(v):
+        raise ValueError(f"expected 'auto' (the field's narrowest direction) or degrees counter-clockwise from east, "
+                         f"got {v!r}")
+    return float(v)
+
+
 def _options(v: Any) -> tuple[tuple[str, Any], ...]:
     items = v.items() if isinstance(v, Mapping) else v
     try:
@@ -275,6 +284,16 @@ def parse_region(text: str) -> tuple[float, ...]:
         return tuple(float(t) for t in text.split(","))
     except ValueError:
         raise ValueError(f"expected X0,Y0,X1,Y1 in metres, got {text!r}") from None
+
+
+def parse_sweep(text: str) -> str | float:
+    """'auto' -> 'auto', else degrees."""
+    if text.strip() == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"expected 'auto' or degrees counter-clockwise from east, got {text!r}") from None
 
 
 def parse_seed(text: str) -> int:
@@ -377,6 +396,11 @@ class MissionConfig:
         help="settings of the strategy's rule beyond its registration, e.g. ucb_beta=2 (checked against the rule)")
     precision: str = setting("auto", check=_choice(*PRECISIONS), example="fp32",
                              help="network precision: auto (bf16 where the CPU has it natively), fp32 or bf16")
+    sweep_direction: str | float = setting(
+        0.0, check=_sweep, parse=parse_sweep, example="auto", metavar="auto|DEG",
+        help="direction of the coverage lanes and the image yaw, degrees counter-clockwise from east (default 0: "
+             "north-up images, lanes east-west), or auto: the direction in which the field's data is narrowest "
+             "(fewest lanes); descents fly at their parent's yaw")
 
     def __post_init__(self) -> None:
         for name, spec in settings().items():
@@ -451,6 +475,15 @@ class MissionConfig:
     def noise(self) -> SensorNoise | None:
         """The controller's sensor noise (seeded by seed), None for none."""
         return SensorNoise.rtk(seed=self.seed + 1) if self.sensor_noise == "rtk" else None
+
+    def sweep_direction_deg(self, field: Field) -> float:
+        """The coverage plan's direction over `field` (degrees from east): the setting, or with
+        'auto' the field's own narrowest direction (planner.coverage.sweep_direction_deg)."""
+        if self.sweep_direction == "auto":
+            from planner.coverage import sweep_direction_deg
+
+            return sweep_direction_deg(field.data_mask)
+        return float(self.sweep_direction)
 
     @property
     def field_spec(self) -> str:

@@ -100,6 +100,7 @@ class MissionSummary:
     machine: str
     config: dict
     per_image: list
+    sweep_direction_deg: float = 0.0  # the coverage lanes' direction flown (degrees from east; 'auto' resolved)
 
     @property
     def completed(self) -> bool:
@@ -128,7 +129,7 @@ class MissionSummary:
             max_capture_speed_mps=max((leg.capture_speed_mps for leg in legs), default=0.0),
             wall_s=result.wall_s, wall_per_stage_s=result.stage_wall_s, first_waypoint_s=result.first_waypoint_s,
             machine=f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
-            config=cfg.to_dict(),
+            config=cfg.to_dict(), sweep_direction_deg=cfg.sweep_direction_deg(result.field),
             per_image=[{**image_row(r), **({"decision": result.decisions[r.index]} if r.index in result.decisions else {})}
                        for r in result.images],
         )
@@ -142,10 +143,11 @@ class MissionSummary:
         if not isinstance(data, dict):
             raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
         names = [f.name for f in dataclasses.fields(cls)]
-        missing = [n for n in names if n not in data]
+        optional = {f.name for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}  # newer than some files
+        missing = [n for n in names if n not in data and n not in optional]
         if missing:
             raise ValueError(f"{source}: not a complete mission summary (missing {', '.join(missing[:4])})")
-        values = {n: data[n] for n in names}
+        values = {n: data[n] for n in names if n in data}
         try:
             values["time_s"] = TimeSplit(**values["time_s"])
         except TypeError as exc:
