@@ -167,3 +167,56 @@ def test_sweep_direction_setting_and_flag():
     args = build_parser().parse_args(["--strategy", "lawnmower", "--sweep-direction", "auto"])
     assert mission_overrides(args)["sweep_direction"] == "auto"
     assert MissionConfig(sweep_direction="auto").to_dict()["sweep_direction"] == "auto"
+
+
+def test_a_yawed_image_selects_its_turned_region():
+    from sim.core.capture import Capture, pixels_inside
+    from sim.core.field import Field
+    from sim.world.render import image_to_field_matrix
+
+    field = Field("flat", np.zeros((300, 400, 3), np.uint8), np.zeros((300, 400), np.uint8), 0.01)
+    camera = CameraModel(image_width_px=48, image_height_px=36)
+    pose = Pose(2.0, 1.5, camera.altitude_for_gsd(0.05), math.radians(35.0))
+    labels = np.zeros((36, 48), np.uint8)
+    cap = Capture(np.zeros((36, 48, 3), np.uint8), labels, pose, 0.05, image_to_field_matrix(field, camera, pose))
+    region = footprint(camera, pose)
+    assert pixels_inside(cap, field, region).all()
+    # the half of the footprint along +u (image right) is the right half of the image
+    right = OrientedRect(*(np.array(pose.position[:2]) + 0.6 * np.array(region.axes[0])), 1.2, 1.8, pose.yaw)
+    mask = pixels_inside(cap, field, right)
+    assert mask[:, 24:].all() and not mask[:, :24].any()
+
+
+@pytest.mark.slow
+def test_a_mission_flies_along_the_direction_with_descents():
+    """Flown: coverage along 30 degrees, a descent at every region (an outside policy), every image at
+    the sweep's yaw, the whole field observed, and the descents' regions turned with them."""
+    from planner.decision import Decision
+    from sim.mission.conductor import Mission
+    from sim.mission.config import MissionConfig
+    from sim.mission.results import MissionSummary
+
+    config = MissionConfig(strategy="adaptive", field="synthetic:3:16x10", init_field="synthetic:4:16x10",
+                           gsd_levels_cm=(1.5, 3.0), compute_time_s=0.05, sweep_direction=30.0)
+    mission = Mission(config)
+    obs = mission.reset()
+    assert isinstance(obs.region, OrientedRect) and obs.region.angle == pytest.approx(math.radians(30.0))
+    low = config.levels.altitudes_m[0]
+    while not obs.done:
+        obs = mission.step(Decision(True, low, {"reason": "test"})).observation
+    mission.close()
+    result = mission.result()
+    summary = MissionSummary.from_result(result)
+    assert summary.status == "completed" and summary.sweep_direction_deg == 30.0
+    assert len(result.descents) == summary.images_per_gsd["3.00"] >= 2
+    # the flight settles on position, not yaw: the first image, after the turn on take-off, is 0.8 degrees off
+    assert all(abs(math.degrees(r.pose.yaw) - 30.0) < 1.0 for r in result.images)
+    assert summary.observed_fraction == pytest.approx(1.0, abs=1e-3)
+
+
+def test_oriented_count_sees_only_ground_inside_the_field():
+    # DataMask.everywhere is one cell reaching past the field's short side: a footprint just south of
+    # the field, turned, holds no data
+    data = DataMask.everywhere(16.0, 10.0)
+    assert data.count(OrientedRect(7.0, -4.8, 7.2, 5.4, math.radians(30.0))) == 0
+    assert data.count(OrientedRect(7.0, -1.0, 7.2, 5.4, math.radians(30.0))) == 1

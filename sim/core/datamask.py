@@ -98,14 +98,20 @@ class DataMask:
             return 0  # the summed-area table answers most footprints without touching the cells
         r0, r1, c0, c1 = idx
         k = self.cell_m
-        # separating axes of each cell square against the rectangle: x and y are the box's already,
-        # u and v are the rectangle's own (a cell's half-reach along an axis a: k/2 (|a_x| + |a_y|))
-        xs = (np.arange(c0, c1) + 0.5) * k
-        ys = self.height_m - (np.arange(r0, r1) + 0.5) * k
-        u, v = rect.to_local(xs[None, :], ys[:, None])
+        # each cell as the part of it inside the field (the last row and column may reach past it)
+        x0 = np.arange(c0, c1) * k
+        x1 = np.minimum(x0 + k, self.width_m)
+        y1 = self.height_m - np.arange(r0, r1) * k
+        y0 = np.maximum(y1 - k, 0.0)
+        cx, hx = 0.5 * (x0 + x1)[None, :], 0.5 * (x1 - x0)[None, :]
+        cy, hy = 0.5 * (y0 + y1)[:, None], 0.5 * (y1 - y0)[:, None]
+        # separating axes: x and y are the bounding box's (already overlapping), u and v the rectangle's
+        # own, along which a cell reaches hx |a_x| + hy |a_y| from its centre
+        u, v = rect.to_local(cx, cy)
         (ux, uy), (vx, vy) = rect.axes
-        hit = (np.abs(u) < 0.5 * rect.width + 0.5 * k * (abs(ux) + abs(uy))) \
-            & (np.abs(v) < 0.5 * rect.height + 0.5 * k * (abs(vx) + abs(vy)))
+        hit = (np.abs(u) < 0.5 * rect.width + hx * abs(ux) + hy * abs(uy)) \
+            & (np.abs(v) < 0.5 * rect.height + hx * abs(vx) + hy * abs(vy)) \
+            & (cx + hx > box.x0) & (cx - hx < box.x1) & (cy + hy > box.y0) & (cy - hy < box.y1)
         return int(np.count_nonzero(hit & self.cells[r0:r1, c0:c1]))
 
     def extreme_corners(self) -> np.ndarray:
