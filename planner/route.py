@@ -10,7 +10,7 @@ what its stops observe until the last one is in; the conductor then learns from 
 is under way at a time; every descent climbs back to h_max.
 
 Chained (`Route(..., chain=True)`). The coverage plan is a boustrophedon of rows (consecutive
-stops of equal y). `descend` at a coverage stop only records the region as chosen. Once the last
+stops at the same place across the lanes: equal y north-up, coverage_rows). `descend` at a coverage stop only records the region as chosen. Once the last
 coverage stop of a row has been reached and decided (when the iteration asks for the next
 stop), the route inserts the row's *low pass*: the chosen regions' sub-plans in reverse row
 order (from the last chosen region back towards the first), joined by direct legs at low
