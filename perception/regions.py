@@ -1,5 +1,8 @@
 """What a set of images says about one ground rectangle: its semantic ratio and accuracy.
 
+The rectangle is a Rect (north-up footprints) or an OrientedRect (a footprint flown at a yaw,
+sim.core.geometry); both clip to the field with intersection() and select pixels with inside().
+
 A descent's sub-lawnmower footprints may reach past the parent footprint; only pixels whose
 ground point lies inside the parent rectangle count, so sigma at h' and sigma at h_max describe
 the same ground.
@@ -16,7 +19,7 @@ from perception.metrics import SegmentationScores, confusion_matrix, scores_from
 from sim.core.capture import Capture, pixels_inside
 from sim.core.classes import CLASSES_OF_INTEREST, CROP, WEED
 from sim.core.field import Field
-from sim.core.geometry import Rect
+from sim.core.geometry import OrientedRect, Rect
 from sim.core.summary import RegionSummary
 
 
@@ -45,7 +48,7 @@ def observe_region(
     captures: Sequence[Capture],
     predictions: Sequence[np.ndarray],
     field: Field,
-    rect: Rect,
+    rect: Rect | OrientedRect,
     confidences: Sequence[np.ndarray] | None = None,
     classes: Sequence[int] = CLASSES_OF_INTEREST,
     num_classes: int = 3,
@@ -82,7 +85,7 @@ def observe_region(
 
 
 def region_summary(capture: Capture, prediction: np.ndarray, confidence: np.ndarray | None, field: Field,
-                   rect: Rect) -> RegionSummary:
+                   rect: Rect | OrientedRect) -> RegionSummary:
     """The summary of one image over `rect`: what observe_region gives, without the confusion matrix."""
     clipped = rect.intersection(field.rect)
     if clipped is None:

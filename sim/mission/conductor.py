@@ -38,7 +38,7 @@ from planner.route import COVERAGE, Descent, Route, Stop
 from planner.rule import DescentOutcome, Rule
 from sim.core.capture import Capture
 from sim.core.field import Field
-from sim.core.geometry import Rect
+from sim.core.geometry import OrientedRect, Rect
 from sim.core.objective import objective_score
 from sim.core.pose import Pose
 from sim.core.process import process_age_s
@@ -75,7 +75,7 @@ class Observation:
     """What the mission shows a policy at a decision point: the h_max coverage stop just reached."""
 
     record: ImageRecord  # the image taken there: pose, GSD, class shares, uncertainty, image mIoU
-    region: Rect  # the ground the decision is about (the stop's footprint)
+    region: Rect | OrientedRect  # the ground the decision is about (the stop's footprint, turned by its yaw)
     region_index: int  # which coverage stop, 0 .. coverage_stops - 1, in the order flown
     coverage_stops: int
     chained_altitude: float | None  # chain mode: the altitude chosen for the previous region of the row
