@@ -48,6 +48,17 @@ A descent is then taken only when it buys field mIoU faster than flying the whol
 would, i.e. when it moves the mission above the lawnmower curve. (A descent flies down and back
 up for one region; the lawnmower spreads that over the field, so only regions with much more
 than the mean gain clear this price.) A bare region with a confident network gains ~0 and continues.
+
+The steepest chord is a cautious price: a concave lawnmower curve is steepest where it leaves
+h_max, and a mission with several descents ends where the curve is flatter. With fit_price the
+rule instead chooses lambda = s x the chord, s from FITTED_PRICE_SCALES, cross-fitted on the init
+field: its regions split into two halves in coverage order (two halves of the field), the models
+fitted on one half fly the other half's region tiles (planner.tile_mission, frozen, as the oracle
+scores) at every s, and the s whose two missions lie furthest above their halves' own lawnmower
+curves (summed; ties to the larger s) prices the rule fitted on the whole init field. Scored in
+sample instead, the models know every init region's gain and every s looks good (on a 1 ha farm
+field +0.025 mIoU above the curve even at s = 1); cross-fitted, s sees what the models predict
+for ground they were not fitted on. Nothing of the test field enters; the regime map measures it.
 """
 from __future__ import annotations
 
@@ -110,6 +121,18 @@ def field_gain_price(init: InitialisationData, lawnmower_extra_s: Sequence[float
     return max(0.0, max(slopes)) if slopes and all(math.isfinite(s) for s in slopes) else 0.0
 
 
+FITTED_PRICE_SCALES = (0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
+"""The price scales fit_price tries, as multiples of the steepest chord."""
+
+
+def fitted_price_scale(margins: Sequence[float], scales: Sequence[float] = FITTED_PRICE_SCALES) -> float:
+    """The scale whose init-field mission lies furthest above the curve; ties (within 1e-9) to the larger."""
+    if len(margins) != len(scales) or not scales:
+        raise ValueError(f"fitted_price_scale: need one margin per scale ({len(scales)}), got {len(margins)}")
+    best = max(margins)
+    return max(s for s, m in zip(scales, margins) if m >= best - 1e-9)
+
+
 def value_kernel(d: int):
     """V's kernel on d standardised inputs: anisotropic RBF plus a linear term, plus noise."""
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, WhiteKernel
@@ -131,6 +154,7 @@ class FieldGainRule(Rule):
         price_scale: float = 1.0,
         time_price_per_s: float | None = None,
         min_gain: float = DEFAULT_MIN_GAIN,
+        fit_price: bool = False,
         random_state: int = 0,
     ) -> None:
         self.frozen = frozen
@@ -140,6 +164,7 @@ class FieldGainRule(Rule):
         self.price_scale = price_scale
         self.time_price_per_s = time_price_per_s
         self.min_gain = min_gain
+        self.fit_price = fit_price
         self.random_state = random_state
 
     def price(self, init: InitialisationData, context: PricingContext) -> float:
@@ -170,7 +195,38 @@ class FieldGainRule(Rule):
                                    kernel=value_kernel(value_inputs.shape[1]))
         self.n_online_ = 0
         self._fit_reveal(kernels=None)
+        self.price_scale_ = 1.0
+        if self.fit_price:
+            self._fit_price_scale(init, context)
         return self
+
+    def _fit_price_scale(self, init: InitialisationData, context: PricingContext) -> None:
+        """lambda = s x the chord, s cross-fitted on two halves of the init field (module docstring)."""
+        import copy
+        import dataclasses
+
+        from planner.tile_mission import curve_at, lawnmower_tiles, tile_mission
+
+        chord = self.time_price_per_s_
+        half = len(init.regions) // 2
+        if half < 2:
+            raise ValueError(f"fit_price needs an init field of at least 4 regions, got {len(init.regions)}")
+        folds = [init.regions[:half], init.regions[half:]]
+        margins = np.zeros(len(FITTED_PRICE_SCALES))
+        for fit_on, fly_on in ((folds[0], folds[1]), (folds[1], folds[0])):
+            part = dataclasses.replace(init, regions=list(fly_on))
+            lawnmower_s = [len(fly_on) * t for t in context.lawnmower_extra()] + [0.0]  # beyond the h_max lawnmower
+            curve = lawnmower_tiles(part, lawnmower_s, self.objective)
+            fitted = type(self)(**{**self.get_params(), "fit_price": False, "frozen": True, "time_price_per_s": chord})
+            fitted.fit(dataclasses.replace(init, regions=list(fit_on)), context)
+            for j, scale in enumerate(FITTED_PRICE_SCALES):
+                trial = copy.copy(fitted)
+                trial.time_price_per_s_ = scale * chord
+                run = tile_mission(trial, part, context, self.objective, 0.0, context.per_image_s)
+                margins[j] += run.score - curve_at(curve, run.time_s)
+        self.price_scale_ = fitted_price_scale(margins.tolist())
+        self.price_fit_margins_ = tuple(float(m) for m in margins)
+        self.time_price_per_s_ = self.price_scale_ * chord
 
     def _fit_reveal(self, kernels) -> None:
         scaling = None if kernels is None else (self.reveal_gps_[0].mean, self.reveal_gps_[0].scale)

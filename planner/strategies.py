@@ -11,6 +11,8 @@ confidence bound (ucb_beta) and chained descents (chain):
   "adaptive-field"       the field-gain rule (planner.field_gain), its reveal model updated online
   "non-adaptive-field"   the field-gain rule, frozen
   "adaptive-field-ucb"   the field-gain rule with an upper confidence bound (beta = 1)
+  "adaptive-field-fit"   the field-gain rule, its price of time cross-fitted on the init field's
+                         tiles (a multiple of the steepest chord; planner.field_gain)
   "adaptive-field-chain" the field-gain rule with chained descents
   "adaptive-field-ucb-chain"  both
 
@@ -142,5 +144,7 @@ register("adaptive-chain", PAPER, chain=True, description="the paper's rule, a r
 register("adaptive-field", FIELD, description="the field-gain rule, its reveal model updated online")
 register("non-adaptive-field", FIELD, frozen=True, description="the field-gain rule, frozen")
 register("adaptive-field-ucb", FIELD, ucb_beta=UCB_BETA, description="the field-gain rule with an upper confidence bound")
+register("adaptive-field-fit", FIELD, fit_price=True,
+         description="the field-gain rule, its price of time fitted by flying it over the init field's tiles")
 register("adaptive-field-chain", FIELD, chain=True, description="the field-gain rule with chained descents")
 register("adaptive-field-ucb-chain", FIELD, ucb_beta=UCB_BETA, chain=True, description="both")

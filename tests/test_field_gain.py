@@ -212,3 +212,16 @@ def test_price_is_the_steepest_chord_of_the_lawnmower_curve(init_data):
     top = len(LEVELS) - 1
     mean = RegionSummary(*(float(np.mean([getattr(q, a)[top] for q in init_data.regions])) for a in ("crop", "weed", "uncertainty")))
     assert max(r.decide(mean).details["score"]) < 0.01
+
+
+def test_fitted_price_scale_keeps_the_best_margin_and_breaks_ties_to_the_larger_scale():
+    from planner.field_gain import FITTED_PRICE_SCALES, fitted_price_scale
+
+    margins = [0.0] * len(FITTED_PRICE_SCALES)
+    assert fitted_price_scale(margins) == max(FITTED_PRICE_SCALES)  # nothing to win: the cautious price
+    margins[2] = 0.03
+    assert fitted_price_scale(margins) == FITTED_PRICE_SCALES[2]
+    margins[5] = 0.03
+    assert fitted_price_scale(margins) == FITTED_PRICE_SCALES[5]
+    with pytest.raises(ValueError, match="one margin per scale"):
+        fitted_price_scale([0.1])

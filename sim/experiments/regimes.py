@@ -22,7 +22,7 @@ from typing import Callable, Iterable
 REGIMES_FILE = "regimes.jsonl"
 REGIMES_SUMMARY = "regimes.md"
 REGIMES_FIGURE = "fig_regimes.png"
-RULES = ("adaptive", "adaptive-field", "adaptive-field-ucb", "linear")
+RULES = ("adaptive", "adaptive-field", "adaptive-field-ucb", "adaptive-field-fit", "linear")
 AREA_SIDES_M = {0.25: (50, 50), 1.0: (100, 100), 4.0: (200, 200), 9.0: (300, 300)}
 LEVEL_RANGES = {"1-3": (1.0, 1.5, 2.0, 2.5, 3.0), "1-5": (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)}
 TEST_SEED, INIT_SEED = 401, 901
