@@ -108,9 +108,11 @@ class _Labeller(nn.Module):
     """
 
     def __init__(self, core: _Core, mean: Sequence[float], std: Sequence[float], dtype: torch.dtype,
-                 pad_h: int, pad_w: int) -> None:
+                 pad_h: int, pad_w: int, bias: Sequence[float] | None = None) -> None:
         super().__init__()
         self.core = core
+        self.has_bias = bias is not None
+        self.register_buffer("bias", torch.tensor(list(bias) if bias is not None else [], dtype=torch.float32).view(1, -1, 1, 1))
         self.register_buffer("mean", torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor(std, dtype=torch.float32).view(1, 3, 1, 1))
         self.dtype = dtype
@@ -125,6 +127,8 @@ class _Labeller(nn.Module):
             mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
         out = self.core(x.to(self.dtype))[:, :, :h, :w]
+        if self.has_bias:  # per-GSD-bin offsets (perception.gsd_bias), added in fp32
+            out = out.float() + self.bias
         labels = out.argmax(dim=1).to(torch.uint8)
         top2 = out.float().softmax(dim=1).topk(2, dim=1).values
         confidence = ((top2[:, 0] - top2[:, 1]) * 255.0).round().to(torch.uint8)
@@ -159,6 +163,7 @@ class Segmenter:
         precision: str = "auto",
         jit: bool = True,
         onednn_fusion: bool = True,
+        gsd_calibration: bool = False,
     ) -> None:
         if model is not None and weights is not None:
             raise ValueError("give either weights (a file) or model (in memory), not both")
@@ -189,9 +194,18 @@ class Segmenter:
         core = core.to(memory_format=torch.channels_last)
         self._dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         self._core = core.to(self._dtype)
-        self._labellers: dict[tuple[int, int, int, int], nn.Module] = {}
+        self._labellers: dict[tuple, nn.Module] = {}
+        self.gsd_bias: dict[float, tuple[float, ...]] | None = None
+        if gsd_calibration:
+            from perception.gsd_bias import METADATA_KEY, validate_gsd_bias
 
-    def _labeller_for(self, x: torch.Tensor) -> nn.Module:
+            where = f"weights metadata of {self.weights_path}" if self.weights_path else "Segmenter"
+            if self.metadata.get(METADATA_KEY) is None:
+                raise ValueError(f"gsd_calibration=True but the {where} has no {METADATA_KEY} "
+                                 "(fit one with python -m perception.training.calibrate --per-gsd-bin)")
+            self.gsd_bias = validate_gsd_bias(self.metadata[METADATA_KEY], self.num_classes, where)
+
+    def _labeller_for(self, x: torch.Tensor, bias: tuple[float, ...] | None = None) -> nn.Module:
         """The image-to-labels graph for this input shape and thread count: traced and frozen on
         first use (jit).
 
@@ -199,11 +213,12 @@ class Segmenter:
         were compiled with, so a graph built on 2 threads still ran on 2 after the budget dropped
         to 1 (with one busy sibling process: 244 ms an image instead of 41 ms, its threads spinning
         at every barrier for a core the sibling held)."""
-        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads)
+        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads, bias)
         mod = self._labellers.get(key)
         if mod is None:
             pad_h, pad_w = pad_amounts(key[1], key[2])
-            mod = _Labeller(self._core, self.normalisation["mean"], self.normalisation["std"], self._dtype, pad_h, pad_w)
+            mod = _Labeller(self._core, self.normalisation["mean"], self.normalisation["std"], self._dtype, pad_h, pad_w,
+                            bias)
             if self.jit:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
@@ -234,25 +249,37 @@ class Segmenter:
             torch.set_num_threads(n)
             self.threads = n
 
-    def segment_array(self, images: np.ndarray) -> np.ndarray:
+    def segment_array(self, images: np.ndarray, gsd_m: float | None = None) -> np.ndarray:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
-        return self.segment_with_confidence(images)[0]
+        return self.segment_with_confidence(images, gsd_m)[0]
 
-    def segment_with_confidence(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def bias_for(self, gsd_m: float | None) -> tuple[float, ...] | None:
+        """The per-GSD-bin offsets for images taken at gsd_m (None when gsd calibration is off)."""
+        if self.gsd_bias is None:
+            return None
+        if gsd_m is None:
+            raise ValueError("gsd_m: this Segmenter applies per-GSD calibration and needs the images' GSD (m/px)")
+        from perception.gsd_bias import bias_for_gsd
+
+        return bias_for_gsd(self.gsd_bias, gsd_m)[1]
+
+    def segment_with_confidence(self, images: np.ndarray, gsd_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """N x H x W x 3 uint8 (or one H x W x 3 image) -> labels and confidences (uint8, the softmax
-        margin of the best class over the second, 0..255), of the same shape."""
+        margin of the best class over the second, 0..255), of the same shape. gsd_m (m/px): the
+        images' GSD, used only with gsd_calibration."""
         single = images.ndim == 3
         if single:
             images = _check_image(images, 0)[None]
+        bias = self.bias_for(gsd_m)
         self._set_threads()
         x = torch.from_numpy(np.ascontiguousarray(images))
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
-            labels, confidence = self._labeller_for(x)(x)
+            labels, confidence = self._labeller_for(x, bias)(x)
         labels, confidence = labels.numpy(), confidence.numpy()
         return (labels[0], confidence[0]) if single else (labels, confidence)
 
-    def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
-        """Segment a batch.
+    def segment(self, images: Sequence[np.ndarray] | np.ndarray, gsd_m: float | None = None) -> list[np.ndarray] | np.ndarray:
+        """Segment a batch (all taken at gsd_m, needed only with gsd_calibration).
 
         images: an N x H x W x 3 uint8 array (returns N x H x W uint8), a list of H x W x 3 uint8
         arrays of any sizes (returns a list of H x W uint8, same order), or a single H x W x 3
@@ -260,17 +287,17 @@ class Segmenter:
         """
         if isinstance(images, np.ndarray):
             if images.ndim == 3:
-                return self.segment_array(_check_image(images, 0)[None])[0]
+                return self.segment_array(_check_image(images, 0)[None], gsd_m)[0]
             if images.ndim != 4 or images.shape[3] != 3 or images.dtype != np.uint8:
                 raise ValueError(f"images: expected N x H x W x 3 uint8, got shape {images.shape} dtype {images.dtype}")
-            return self.segment_array(images)
+            return self.segment_array(images, gsd_m)
         imgs = [_check_image(img, i) for i, img in enumerate(images)]
         out: list[np.ndarray | None] = [None] * len(imgs)
         by_size: dict[tuple[int, int], list[int]] = {}
         for i, img in enumerate(imgs):
             by_size.setdefault(img.shape[:2], []).append(i)
         for idx in by_size.values():
-            labels = self.segment_array(np.stack([imgs[i] for i in idx]))
+            labels = self.segment_array(np.stack([imgs[i] for i in idx]), gsd_m)
             for j, i in enumerate(idx):
                 out[i] = labels[j]
         return out  # type: ignore[return-value]
@@ -285,5 +312,8 @@ class Segmenter:
         """
         t0 = time.perf_counter()
         img = np.zeros((batch, height, width, 3), np.uint8)
-        self.segment_array(img)  # a new graph runs twice: the profiling executor optimises on the second run
+        # a new graph runs twice: the profiling executor optimises on the second run; with per-GSD
+        # calibration each bin's offsets are their own graph
+        for gsd_m in ([None] if self.gsd_bias is None else [c / 100.0 for c in sorted(self.gsd_bias)]):
+            self.segment_array(img, gsd_m)
         return time.perf_counter() - t0

@@ -102,6 +102,21 @@ def fold_logit_bias(model: ERFNet, bias: Sequence[float]) -> ERFNet:
     return model
 
 
+def pool_logits(seg, samples, stride: int = 2) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Logits and labels of every `stride`-th pixel (each axis) of (gsd_m, rgb, labels) samples,
+    pooled per GSD bin; `seg` a Segmenter."""
+    logits: dict[str, list[torch.Tensor]] = {}
+    labels: dict[str, list[torch.Tensor]] = {}
+    for gsd_m, rgb, lab in samples:
+        out = seg.logits(rgb[None])[0, :, ::stride, ::stride]
+        lab = torch.from_numpy(lab[::stride, ::stride].astype(np.int64))
+        keep = lab != IGNORE
+        key = gsd_bin(float(gsd_m))
+        logits.setdefault(key, []).append(out.permute(1, 2, 0)[keep])
+        labels.setdefault(key, []).append(lab[keep])
+    return ({k: torch.cat(v) for k, v in logits.items()}, {k: torch.cat(v) for k, v in labels.items()})
+
+
 def collect_logits(
     model: ERFNet, normalisation: dict, data_dir: Path, records: list[dict], stride: int = 2
 ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
@@ -109,17 +124,8 @@ def collect_logits(
     from perception.inference import Segmenter
 
     seg = Segmenter(model=model, normalisation=normalisation, jit=False)
-    logits: dict[str, list[torch.Tensor]] = {}
-    labels: dict[str, list[torch.Tensor]] = {}
-    for rec in records:
-        rgb, lab = load_pair(data_dir, rec)
-        out = seg.logits(rgb[None])[0, :, ::stride, ::stride]
-        lab = torch.from_numpy(lab[::stride, ::stride].astype(np.int64))
-        keep = lab != IGNORE
-        key = gsd_bin(float(rec["gsd_m"]))
-        logits.setdefault(key, []).append(out.permute(1, 2, 0)[keep])
-        labels.setdefault(key, []).append(lab[keep])
-    return ({k: torch.cat(v) for k, v in logits.items()}, {k: torch.cat(v) for k, v in labels.items()})
+    samples = ((float(rec["gsd_m"]), *load_pair(data_dir, rec)) for rec in records)
+    return pool_logits(seg, samples, stride)
 
 
 def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir: Path | None = None) -> dict:
@@ -172,18 +178,93 @@ def calibrate(weights: Path, data_dir: Path, out: Path, stride: int = 2, val_dir
     return record
 
 
+def fit_per_gsd_bias(logits_by_bin: dict[str, torch.Tensor], labels_by_bin: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
+    """coarse_to_fine_bias on each GSD bin alone: {bin: offsets (0, b_crop, b_weed)}."""
+    if not logits_by_bin:
+        raise ValueError("fit_per_gsd_bias: no calibration pixels")
+    return {b: coarse_to_fine_bias({b: logits_by_bin[b]}, {b: labels_by_bin[b]})[0] for b in logits_by_bin}
+
+
+def training_sources(meta: dict) -> list:
+    """The sources a set of weights was trained on (the CIR or the RGB training fields, by its bands),
+    checked against its metadata's training_fields: per-GSD offsets are fitted on nothing else."""
+    from perception.training.dataset import default_sources, weedmap_sources
+    from perception.weights import weights_bands
+    from sim.core.field import CIR_BANDS
+
+    sources = weedmap_sources("train") if weights_bands(meta) == CIR_BANDS else default_sources("train")
+    trained = set(meta.get("training_fields", []))
+    # the shipped RGB metadata names procedural fields without their preset ("synthetic:101:30x20")
+    unknown = [s.name for s in sources if s.name not in trained and s.name.rsplit(":", 1)[0] not in trained]
+    if unknown:
+        raise ValueError(f"training fields {unknown} are not among the weights' training_fields {sorted(trained)}")
+    return sources
+
+
+def calibrate_per_gsd(weights: Path, out: Path, gsds_m: Sequence[float], per_bin: int = 12, stride: int = 2,
+                      seed: int = 0, renderer: str = "auto") -> dict:
+    """Fit per-GSD-bin offsets (perception.gsd_bias) on renders of the weights' own training fields
+    at `gsds_m`, and write the weights with the record in their metadata to `out`; returns the record.
+
+    The offsets come on top of the weights' folded logit_bias, if any; the network is unchanged.
+    """
+    from perception.gsd_bias import METADATA_KEY
+    from perception.inference import Segmenter
+    from perception.training.evaluate import render_heldout
+
+    model, meta = load_weights(weights)
+    if meta.get(METADATA_KEY) is not None:
+        raise ValueError(f"{weights} already has {METADATA_KEY}; fit on the weights without it")
+    if per_bin < 1:
+        raise ValueError(f"per_bin must be >= 1, got {per_bin}")
+    sources = training_sources(meta)
+    seg = Segmenter(model=model, normalisation=meta["input_normalisation"], jit=False)
+    samples = ((g, rgb, lab) for _, g, rgb, lab in render_heldout(per_bin, seed, renderer=renderer, sources=sources,
+                                                                    gsds_m=tuple(gsds_m)))
+    logits, labels = pool_logits(seg, samples, stride)
+    zero = (0.0,) * int(model.num_classes)
+    biases = fit_per_gsd_bias(logits, labels)
+    record = {
+        "values": {b: [round(float(v), 3) for v in biases[b]] for b in sorted(biases, key=float)},
+        "fields": [s.name for s in sources],
+        "renders_per_bin_and_field": per_bin,
+        "pixel_stride": stride,
+        "seed": seed,
+        "objective": "pooled mIoU (soil, crop, weed) of each GSD bin alone, on the training fields",
+        "applied": "added to the logits on top of logit_bias (already folded); a capture uses its own bin or the nearest fitted one",
+        "miou_before": {b: binned_miou({b: logits[b]}, {b: labels[b]}, zero)[0] for b in biases},
+        "miou_after": {b: binned_miou({b: logits[b]}, {b: labels[b]}, biases[b])[0] for b in biases},
+    }
+    meta = dict(meta)
+    meta[METADATA_KEY] = record
+    save_weights(model, out, meta)
+    return record
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m perception.training.calibrate", description=__doc__.split("\n\n")[0])
     p.add_argument("--weights", type=Path, required=True, help="uncalibrated weights (from perception.training.train)")
-    p.add_argument("--data", type=Path, required=True, help="calibration renders (python -m perception.training.dataset --split calib)")
+    p.add_argument("--data", type=Path, default=None, help="calibration renders (python -m perception.training.dataset --split calib)")
     p.add_argument("--out", type=Path, required=True, help="calibrated weights to write (metadata beside)")
     p.add_argument("--stride", type=int, default=2, help="use every N-th pixel on each axis")
     p.add_argument("--val", type=Path, default=None, help="validation renders to score the calibrated weights on (metadata)")
+    p.add_argument("--per-gsd-bin", action="store_true",
+                   help="instead: fit offsets per GSD bin on renders of the weights' training fields (no --data)")
+    p.add_argument("--gsds", default="1,1.5,2,2.5,3", help="with --per-gsd-bin: GSDs (cm/px) to render and fit")
+    p.add_argument("--per-bin", type=int, default=12, help="with --per-gsd-bin: renders per GSD and training field")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     args = p.parse_args(argv)
     if args.stride < 1:
         p.error("--stride must be >= 1")
+    if args.per_gsd_bin == (args.data is not None):
+        p.error("give --data (one offset vector) or --per-gsd-bin (offsets per GSD bin), exactly one")
     try:
-        record = calibrate(args.weights, args.data, args.out, args.stride, args.val)
+        if args.per_gsd_bin:
+            gsds = [float(g) / 100.0 for g in args.gsds.split(",") if g.strip()]
+            record = calibrate_per_gsd(args.weights, args.out, gsds, args.per_bin, args.stride, args.seed, args.renderer)
+        else:
+            record = calibrate(args.weights, args.data, args.out, args.stride, args.val)
     except (FileNotFoundError, ValueError) as exc:
         print(f"perception.training.calibrate: {exc}", file=sys.stderr)
         return 2

@@ -29,28 +29,52 @@ def gsd_bin(gsd_m: float, width_cm: float = 0.5) -> str:
     return f"{centre:.1f}"
 
 
+class ScoreAccumulator:
+    """Pooled confusion and per-image mIoU per (field, GSD bin) of predictions added one at a time."""
+
+    def __init__(self) -> None:
+        self.conf: dict[tuple[str, str], np.ndarray] = {}
+        self.per_image: dict[tuple[str, str], list[float]] = {}
+
+    def add(self, name: str, gsd_m: float, labels: np.ndarray, pred: np.ndarray) -> None:
+        key = (name, gsd_bin(gsd_m))
+        c = confusion_matrix(labels, pred)
+        self.conf[key] = self.conf.get(key, 0) + c
+        m = scores_from_confusion(c).miou
+        if not math.isnan(m):
+            self.per_image.setdefault(key, []).append(m)
+
+    def result(self) -> dict:
+        """{field: {bin: {"miou", "miou_interest", "iou", "miou_image_mean", "images", "confusion"}}};
+        "confusion": the pooled counts, rows truth, columns prediction plus the 'other' column."""
+        out: dict = {}
+        for (name, b), c in sorted(self.conf.items(), key=lambda kv: (kv[0][0], float(kv[0][1]))):
+            s = scores_from_confusion(c)
+            imgs = self.per_image.get((name, b), [])
+            out.setdefault(name, {})[b] = {
+                "miou": s.miou,
+                "miou_interest": s.miou_interest,
+                "iou": list(s.iou),
+                "miou_image_mean": float(np.mean(imgs)) if imgs else float("nan"),
+                "images": len(imgs),
+                "confusion": np.asarray(c).tolist(),
+            }
+        return out
+
+
 def score_samples(
     segment: Callable[[list[np.ndarray]], list[np.ndarray]],
     samples: Iterable[tuple[str, float, np.ndarray, np.ndarray]],
     batch: int = 4,
 ) -> dict:
-    """Scores per field and GSD bin of (field name, gsd_m, rgb, labels) samples.
-
-    Returns {field: {bin: {"miou", "miou_interest", "iou", "miou_image_mean", "images"}}}.
-    """
-    conf: dict[tuple[str, str], np.ndarray] = {}
-    per_image: dict[tuple[str, str], list[float]] = {}
+    """Scores per field and GSD bin of (field name, gsd_m, rgb, labels) samples (ScoreAccumulator.result)."""
+    acc = ScoreAccumulator()
     pending: list[tuple[str, float, np.ndarray, np.ndarray]] = []
 
     def flush() -> None:
         preds = segment([s[2] for s in pending])
         for (name, gsd, _, labels), pred in zip(pending, preds):
-            key = (name, gsd_bin(gsd))
-            c = confusion_matrix(labels, pred)
-            conf[key] = conf.get(key, 0) + c
-            m = scores_from_confusion(c).miou
-            if not math.isnan(m):
-                per_image.setdefault(key, []).append(m)
+            acc.add(name, gsd, labels, pred)
         pending.clear()
 
     for sample in samples:
@@ -59,26 +83,17 @@ def score_samples(
             flush()
     if pending:
         flush()
-    out: dict = {}
-    for (name, b), c in sorted(conf.items(), key=lambda kv: (kv[0][0], float(kv[0][1]))):
-        s = scores_from_confusion(c)
-        imgs = per_image.get((name, b), [])
-        out.setdefault(name, {})[b] = {
-            "miou": s.miou,
-            "miou_interest": s.miou_interest,
-            "iou": list(s.iou),
-            "miou_image_mean": float(np.mean(imgs)) if imgs else float("nan"),
-            "images": int(len(imgs)),
-        }
-    return out
+    return acc.result()
 
 
 def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, renderer: str = "auto",
-                   presets: tuple[str, ...] = ("classic", "patchy"), fields: list[Path] | None = None):
+                   presets: tuple[str, ...] = ("classic", "patchy"), fields: list[Path] | None = None,
+                   sources: list | None = None, gsds_m: tuple[float, ...] | None = None):
     """Yield (field name, gsd, rgb, labels) renders of held-out sources at the validation GSDs.
 
     Default sources: procedural seed 201 of each preset and potato-north's eastern quarter; with
-    `fields`, these whole field folders instead (renders at least half on labelled ground).
+    `fields`, these whole field folders instead (renders at least half on labelled ground); with
+    `sources` (perception.training.dataset.Source), those. gsds_m: instead of VAL_GSDS_M.
     """
     from perception.training.dataset import VAL_GSDS_M, default_sources, folder_source, render_samples
     from sim.core.camera import CameraModel
@@ -86,14 +101,16 @@ def render_heldout(per_bin: int, seed: int = 12345, include_real: bool = True, r
 
     rng = np.random.default_rng(seed)
     camera = CameraModel()
-    if fields:
+    if sources is not None:
+        sources = list(sources)
+    elif fields:
         sources = [folder_source(Path(f), "whole", min_labelled=0.5) for f in fields]
     else:
         sources = default_sources("val", None if include_real else [], presets)
     for source in sources:
         field = source.load()
         region = source.region(field) if source.region else field.rect
-        gsds = [g for g in VAL_GSDS_M for _ in range(per_bin)]
+        gsds = [g for g in (VAL_GSDS_M if gsds_m is None else gsds_m) for _ in range(per_bin)]
         with World(field, renderer=renderer) as world:
             for _pose, gsd, rgb, labels in render_samples(world, field, region, camera, gsds, rng,
                                                           min_labelled=source.min_labelled):

@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("sim.cli.bench", "speed and memory of every stage; the last line is one JSON object"),
     "farm-bench": ("sim.cli.farm_bench", "painting a farm field cold, and reading it back from its tiles"),
     "parity": ("sim.cli.parity", "TinyRenderer against EGL: image difference and segmentation mIoU per level"),
+    "gsd-diagnosis": ("sim.cli.gsd_diagnosis", "per-GSD scores and label flips of the same ground seen at several GSDs"),
     "field-stats": ("sim.cli.field_stats", "how uneven a field is at footprint scale"),
     "field-preview": ("sim.cli.field_preview", "the procedural field beside real fields at one scale"),
     "datasets": ("sim.cli.datasets", "download public datasets (WeedMap) as field folders"),
