@@ -213,7 +213,7 @@ class Segmenter:
         were compiled with, so a graph built on 2 threads still ran on 2 after the budget dropped
         to 1 (with one busy sibling process: 244 ms an image instead of 41 ms, its threads spinning
         at every barrier for a core the sibling held)."""
-        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads, bias)
+        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads) + (() if bias is None else (bias,))
         mod = self._labellers.get(key)
         if mod is None:
             pad_h, pad_w = pad_amounts(key[1], key[2])
