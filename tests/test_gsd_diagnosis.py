@@ -6,8 +6,15 @@ import pytest
 import torch
 
 from perception.gsd_bias import METADATA_KEY, bias_for_gsd, validate_gsd_bias
-from perception.training.diagnose import (fine_to_coarse, flip_counts, flip_summary, pick_examples,
-                                          resample_labels, row_normalised, scale_bar_px)
+from perception.training.diagnose import (
+    fine_to_coarse,
+    flip_counts,
+    flip_summary,
+    pick_examples,
+    resample_labels,
+    row_normalised,
+    scale_bar_px,
+)
 from sim.core.classes import IGNORE
 
 

@@ -228,7 +228,7 @@ def flip_figure(path, examples: list[tuple[str, PairedShot, np.ndarray, PairedSh
     from sim.core.io import atomic_path
 
     rows = max(1, len(examples))
-    fig, axes = plt.subplots(rows, 5, figsize=(18, 2.9 * rows + 0.6), squeeze=False)
+    fig, axes = plt.subplots(rows, 5, figsize=(18, 3.25 * rows + 0.6), squeeze=False)
     band_note = "/".join(bands)
     for r, (title, coarse, cpred, fine, fpred) in enumerate(examples):
         m = fine_to_coarse(fine.image_to_field, coarse.image_to_field)
@@ -262,6 +262,12 @@ def flip_figure(path, examples: list[tuple[str, PairedShot, np.ndarray, PairedSh
     plt.close(fig)
 
 
+FLIP_NOTE = ("Flips on the common ground (share of all compared pixels; then, per truth class, the share of "
+             "that class's pixels whose label goes coarse→fine as named):")
+FLIP_HEADER = ("| coarse→fine cm/px | flipped | fixed | broken | weed: soil→weed | weed: weed→soil | weed: crop→weed "
+               "| weed: weed→crop | crop: soil→crop | crop: crop→soil | crop: weed→crop | crop: crop→weed |")
+
+
 def format_markdown(results: dict) -> str:
     """Markdown tables of a diagnosis: per GSD bin (mIoU, IoU, crop/weed confusion rows) and flips per field and variant."""
     lines = []
@@ -275,11 +281,13 @@ def format_markdown(results: dict) -> str:
                 cells = [_f(s["miou"]), _f(s["miou_image_mean"])] + [_f(v) for v in s["iou"]]
                 cells += [_f(n[1][k]) for k in range(3)] + [_f(n[2][k]) for k in range(3)]
                 lines.append(f"| {b} | " + " | ".join(cells) + f" | {s['images']} |")
-            lines += ["", "| coarse→fine cm/px | flipped | fixed | broken | largest directions (truth: coarse→fine, share of that truth class) |",
-                      "| --- | --- | --- | --- | --- |"]
+            lines += ["", FLIP_NOTE, "", FLIP_HEADER, "| --- " * 12 + "|"]
             for key, f in res["flips"].items():
-                top = "; ".join(f"{d['truth']}: {d['coarse']}→{d['fine']} {_pct(d['share_of_truth_class'])}" for d in f["directions"][:4])
-                lines.append(f"| {key} | {_pct(f['flipped'])} | {_pct(f['fixed'])} | {_pct(f['broken'])} | {top} |")
+                c = np.asarray(f["counts"], dtype=np.float64)
+                of = (lambda t, a, b, c=c: c[t, a, b] / c[t].sum() if c[t].sum() else float("nan"))
+                dirs = [of(2, 0, 2), of(2, 2, 0), of(2, 1, 2), of(2, 2, 1), of(1, 0, 1), of(1, 1, 0), of(1, 2, 1), of(1, 1, 2)]
+                lines.append(f"| {key} | {_pct(f['flipped'])} | {_pct(f['fixed'])} | {_pct(f['broken'])} | "
+                             + " | ".join(_pct(v) for v in dirs) + " |")
             lines.append("")
     return "\n".join(lines)
 
