@@ -124,3 +124,26 @@ def test_per_gsd_fit_finds_each_bins_own_shift_and_only_on_training_fields():
     assert [s.name for s in training_sources(cir)] == ["weedmap-a", "weedmap-b-north80"]
     with pytest.raises(ValueError, match="training_fields"):
         training_sources({**cir, "training_fields": ["weedmap-a"]})
+
+
+def test_diagnose_scores_each_bin_and_flips_against_the_finest():
+    from perception.training.diagnose import PairedShot, diagnose, format_markdown
+
+    truth_fine = np.zeros((6, 9), np.uint8)
+    truth_fine[:, 6:] = 2  # weed in the three right-hand columns
+    coarse_h2f = np.array([[3.0, 0, -9.0], [0, 3.0, -6.0], [0, 0, 1.0]])  # fine grid = coarse pixels 3..5 x 2..3
+    truth_coarse = np.zeros((6, 8), np.uint8)
+    truth_coarse[:, 5:] = 2
+    fine = PairedShot(0.01, np.zeros((6, 9, 3), np.uint8), truth_fine, np.eye(3))
+    coarse = PairedShot(0.03, np.zeros((6, 8, 3), np.uint8), truth_coarse, coarse_h2f)
+    pred_fine = truth_fine.copy()
+    pred_coarse = truth_coarse.copy()
+    pred_coarse[:, 5] = 1  # the coarse image calls the weed column under fine columns 6..8 crop
+    res = diagnose("f", [{0.01: fine, 0.03: coarse}], [{0.01: pred_fine, 0.03: pred_coarse}])
+    assert set(res["scores"]) == {"1.0", "3.0"}
+    assert res["scores"]["1.0"]["miou"] == pytest.approx(1.0)
+    assert res["scores"]["3.0"]["confusion_row_normalised"][2] == pytest.approx([0.0, 1 / 3, 2 / 3])
+    f = res["flips"]["3->1"]
+    assert f["pixels"] == 54 and f["flipped"] == pytest.approx(18 / 54) and f["fixed"] == pytest.approx(18 / 54)
+    assert np.asarray(f["counts"])[2, 1, 2] == 18
+    assert "| 3->1 | 33.33 % | 33.33 % | 0.00 % |" in format_markdown({"f": {"base": res}})
