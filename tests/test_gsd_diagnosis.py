@@ -147,3 +147,14 @@ def test_diagnose_scores_each_bin_and_flips_against_the_finest():
     assert f["pixels"] == 54 and f["flipped"] == pytest.approx(18 / 54) and f["fixed"] == pytest.approx(18 / 54)
     assert np.asarray(f["counts"])[2, 1, 2] == 18
     assert "| 3->1 | 33.33 % | 33.33 % | 0.00 % |" in format_markdown({"f": {"base": res}})
+
+
+def test_comparison_table_gives_the_change_per_bin():
+    from perception.training.diagnose import format_comparison
+
+    def res(miou, weed):
+        return {"scores": {"1.0": {"miou": miou, "iou": [0.9, 0.7, weed]}}, "flips": {}}
+
+    table = format_comparison({"f": {"base": res(0.70, 0.50), "gsd-calibrated": res(0.72, 0.47)}, "g": {"base": res(0.6, 0.4)}})
+    assert "| f | 1.0 | 0.700 | 0.720 | +0.020 | 0.500 | 0.470 | -0.030 |" in table
+    assert "| g |" not in table  # scored one way only

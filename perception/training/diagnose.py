@@ -292,6 +292,26 @@ def format_markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+def format_comparison(results: dict, base: str = "base", other: str = "gsd-calibrated") -> str:
+    """Markdown table of mIoU and weed IoU per field and GSD bin, `base` against `other`, where both were scored."""
+    lines = ["| field | GSD cm/px | mIoU " + base + " | mIoU " + other + " | Δ | weed IoU " + base + " | weed IoU " + other + " | Δ |",
+             "| --- " * 8 + "|"]
+    for field, variants in results.items():
+        if base not in variants or other not in variants:
+            continue
+        for b, s0 in variants[base]["scores"].items():
+            s1 = variants[other]["scores"].get(b)
+            if s1 is None:
+                continue
+            m0, m1, w0, w1 = s0["miou"], s1["miou"], s0["iou"][2], s1["iou"][2]
+            lines.append(f"| {field} | {b} | {_f(m0)} | {_f(m1)} | {_d(m0, m1)} | {_f(w0)} | {_f(w1)} | {_d(w0, w1)} |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
+def _d(a, b) -> str:
+    return "-" if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) else f"{b - a:+.3f}"
+
+
 def _f(v) -> str:
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.3f}"
 

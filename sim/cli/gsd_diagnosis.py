@@ -68,10 +68,23 @@ def _examples(name, shots, preds, per_position, coarse_g, fine_g):
     return rows
 
 
+def _print_tables(path: Path) -> int:
+    from perception.training.diagnose import format_comparison, format_markdown
+    from sim.core.io import read_json_object
+
+    try:
+        data = read_json_object(path, "diagnosis")
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"gsd-diagnosis: {exc}", file=sys.stderr)
+        return 2
+    print(format_markdown(data["results"]) + "\n" + format_comparison(data["results"]))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sim gsd-diagnosis", description=__doc__.splitlines()[0])
-    p.add_argument("fields", nargs="+", help="field specs (weedmap-003, a folder, synthetic:0, ...)")
-    p.add_argument("--out", type=Path, required=True, help="folder for diagnosis.json, diagnosis.md and the figures")
+    p.add_argument("fields", nargs="*", help="field specs (weedmap-003, a folder, synthetic:0, ...)")
+    p.add_argument("--out", type=Path, default=None, help="folder for diagnosis.json, diagnosis.md and the figures (required)")
     p.add_argument("--gsds", type=_gsds, default=_gsds("1,1.5,2,2.5,3"), help="GSDs in cm/px (default 1,1.5,2,2.5,3)")
     p.add_argument("--positions", type=int, default=20, help="ground positions per field, each rendered at every GSD")
     p.add_argument("--weights", type=Path, action="append", default=[], help="weights for fields of their bands")
@@ -80,20 +93,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    p.add_argument("--tables-from", type=Path, default=None, help="only print the tables of a diagnosis.json written before")
     args = p.parse_args(argv)
+    if args.tables_from is not None:
+        return _print_tables(args.tables_from)
     if args.positions < 1:
         p.error("--positions must be >= 1")
 
     import numpy as np
 
     from perception.inference import Segmenter
-    from perception.training.diagnose import diagnose, flip_figure, format_markdown, paired_poses, predict_paired, render_paired
+    from perception.training.diagnose import (
+        diagnose,
+        flip_figure,
+        format_comparison,
+        format_markdown,
+        paired_poses,
+        predict_paired,
+        render_paired,
+    )
     from perception.weights import load_metadata, weights_bands, weights_for_bands
     from sim.core.camera import CameraModel
     from sim.core.io import atomic_path, write_json_atomic
     from sim.world.field_io import check_field_spec, resolve_field, resolve_field_ref
     from sim.world.world import World
 
+    if not args.fields:
+        p.error("give at least one FIELD")
+    if args.out is None:
+        p.error("--out is required")
     specs = [resolve_field_ref(f) for f in args.fields]
     try:
         for s in specs:
@@ -143,8 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     write_json_atomic(args.out / "diagnosis.json", {"meta": meta, "results": results})
     md = f"Command: `python -m sim gsd-diagnosis {' '.join(argv if argv is not None else sys.argv[1:])}`; CPU {meta['cpu']}.\n\n"
     with atomic_path(args.out / "diagnosis.md") as tmp:
-        tmp.write_text(md + format_markdown(results))
-    print(format_markdown(results))
+        tmp.write_text(md + format_markdown(results) + "\n" + format_comparison(results) + "\n")
+    print(format_markdown(results) + "\n" + format_comparison(results))
     return 0
 
 
