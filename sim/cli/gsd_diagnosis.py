@@ -43,14 +43,14 @@ def _cpu() -> str:
 
 def _examples(name, shots, preds, per_position, coarse_g, fine_g):
     """Figure rows: the two positions with most pixels of the largest broken direction (coarse right,
-    fine wrong) and the one with most of the largest fixed direction; crop <-> weed flips first."""
+    fine wrong) and another with most of the largest fixed direction; crop <-> weed flips first."""
     import numpy as np
 
     from perception.training.diagnose import pick_examples
     from sim.core.classes import CLASS_NAMES, CROP, WEED
 
     total = sum(per_position)
-    rows = []
+    rows, used = [], set()
     for kind, k in (("broken", 2), ("fixed", 1)):
         def candidates(classes, kind=kind):
             return [(t, a, b) for t in classes for a in classes for b in classes
@@ -60,7 +60,8 @@ def _examples(name, shots, preds, per_position, coarse_g, fine_g):
         if not found:
             continue
         best = max(found, key=lambda d: total[d])
-        for i in pick_examples(per_position, *best, k=k):
+        for i in [j for j in pick_examples(per_position, *best, k=k + len(used)) if j not in used][:k]:
+            used.add(i)
             n = int(np.asarray(per_position[i])[best])
             t, a, b = (CLASS_NAMES[v] for v in best)
             title = f"{name} #{i}: {kind}\ntruth {t}: {a} -> {b} ({n} px)"
