@@ -16,16 +16,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", type=Path, required=True, help="model.zip of python -m sim rl-train")
     ap.add_argument("--protocol", required=True, help="a built-in protocol or a protocol file")
     ap.add_argument("--out", type=Path, required=True, help="the experiment's folder")
+    ap.add_argument("--seeds", default=None, help="comma-separated seeds replacing the protocol's (as for experiments)")
     args = ap.parse_args(argv)
     if importlib.util.find_spec("stable_baselines3") is None:
         print("error: the learned baseline needs stable-baselines3: pip install '.[rl]'", file=sys.stderr)
         return 2
-    from sim.experiments.protocol import get_protocol
+    from sim.experiments.protocol import check_seeds, get_protocol, with_seeds
 
     try:
         if not args.model.is_file() or not args.model.with_suffix(".json").is_file():
             raise ValueError(f"--model {args.model}: expected a model.zip with its model.json beside it")
         protocol = get_protocol(args.protocol)
+        if args.seeds:
+            try:
+                seeds = [int(s) for s in args.seeds.split(",")]
+            except ValueError:
+                raise ValueError(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
+            protocol = with_seeds(protocol, check_seeds(seeds, "--seeds"))
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -12,6 +12,7 @@ time, CPU) are written at the end.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass, field
@@ -83,6 +84,8 @@ def train(spec: TrainingSpec, out: Path, log=print) -> Path:
     """Train (resuming from out/checkpoints), save out/model.zip and out/model.json."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from perception.precision import cpu_model
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     out.mkdir(parents=True, exist_ok=True)
@@ -107,7 +110,7 @@ def train(spec: TrainingSpec, out: Path, log=print) -> Path:
     model.save(out / "model.zip")
     meta = {"spec": asdict(spec), "time_price_per_s": price, "timesteps": int(model.num_timesteps),
             "train_wall_s": round(time.perf_counter() - t1, 1), "train_cpu_s": round(time.process_time() - cpu1, 1),
-            "cache_wall_s": round(cache_s, 1), "machine": f"{platform.machine()} {platform.processor()}",
+            "cache_wall_s": round(cache_s, 1), "machine": f"{platform.machine()} {cpu_model()}, {os.cpu_count()} cores",
             "reward_scale": REWARD_SCALE, "observation": list(KEEP)}
     (out / "model.json").write_text(json.dumps(meta, indent=1))
     venv.close()
