@@ -21,5 +21,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "datasets": ("sim.cli.datasets", "download public datasets (WeedMap) as field folders"),
     "dataset-reference": ("sim.cli.dataset_reference", "make or check the manifests of the project's WeedMap copies"),
     "wind-envelope": ("sim.cli.wind_envelope", "up to which wind a mission completes with its capture tolerances"),
+    "int8-trial": ("sim.cli.int8_trial", "int8 ERFNet against fp32: speed, label agreement, per-GSD mIoU, the ship verdict"),
     "offline-init": ("sim.cli.offline_init", "rewrite the default init field's shipped initialisation"),
 }

@@ -1,0 +1,102 @@
+"""Post-training int8 quantisation of ERFNet: a measured trial (python -m sim int8-trial), not a
+precision the Segmenter picks.
+
+Why this flow: PyTorch's PT2E flow (prepare_pt2e / convert_pt2e with the X86InductorQuantizer)
+has left torch 2.13 for torchao, which the project does not install. The FX graph-mode flow that
+ships with torch (torch.ao.quantization.quantize_fx, backend "x86": fbgemm + oneDNN int8 kernels)
+quantises the same network without a new dependency and without an inductor compile: static
+per-channel int8 weights, per-tensor uint8 activations observed on calibration images.
+
+Only the encoder + decoder is quantised; normalisation, padding and argmax stay in fp32 exactly as
+in perception.inference, so int8 and fp32 see the same input.
+"""
+from __future__ import annotations
+
+import copy
+import warnings
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from perception.erfnet import ERFNet, pad_amounts
+from perception.inference import _Core, normalise_batch
+from perception.weights import validate_normalisation
+
+BACKEND = "x86"
+
+
+def backend_available() -> bool:
+    """True where this torch has the x86 quantised engine and the FX quantisation flow."""
+    try:
+        from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx  # noqa: F401
+    except ImportError:
+        return False
+    return BACKEND in torch.backends.quantized.supported_engines
+
+
+def core_input(images: np.ndarray, normalisation: dict) -> torch.Tensor:
+    """N x H x W x 3 uint8 -> the network's input: normalised and padded to a multiple of 8, as
+    perception.inference.Segmenter does it (reflect, or replicate for tiny images)."""
+    if images.ndim != 4 or images.shape[3] != 3 or images.dtype != np.uint8:
+        raise ValueError(f"images: expected N x H x W x 3 uint8, got shape {images.shape} dtype {images.dtype}")
+    h, w = int(images.shape[1]), int(images.shape[2])
+    x = normalise_batch(images, normalisation["mean"], normalisation["std"])
+    pad_h, pad_w = pad_amounts(h, w)
+    if pad_h or pad_w:
+        mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
+        x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor]) -> nn.Module:
+    """An int8 copy of net's encoder + decoder, its activation ranges observed on `calibration`
+    (core inputs, see core_input). ValueError when no calibration input is given."""
+    from torch.ao.quantization import get_default_qconfig_mapping
+    from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
+
+    if not backend_available():
+        raise RuntimeError(f"torch {torch.__version__} has no {BACKEND!r} quantised engine or FX quantisation")
+    torch.backends.quantized.engine = BACKEND
+    core = _Core(copy.deepcopy(net)).eval()
+    batches = iter(calibration)
+    first = next(batches, None)
+    if first is None:
+        raise ValueError("calibration: expected at least one input, got none")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # FX's deprecation notice in favour of torchao
+        prepared = prepare_fx(core, get_default_qconfig_mapping(BACKEND), (first,))
+        with torch.inference_mode():
+            prepared(first)
+            for x in batches:
+                prepared(x)
+        return convert_fx(prepared).eval()
+
+
+class Int8Segmenter:
+    """uint8 RGB images -> uint8 labels through an int8 ERFNet (the trial's counterpart of
+    perception.inference.Segmenter.segment)."""
+
+    def __init__(self, net: ERFNet, normalisation: dict, calibration_images: Sequence[np.ndarray]) -> None:
+        if len(calibration_images) == 0:
+            raise ValueError("calibration_images: expected at least one image, got none")
+        self.normalisation = validate_normalisation(normalisation, "Int8Segmenter normalisation")
+        self.core = quantise_core(net, (core_input(np.asarray(img)[None], self.normalisation)
+                                        for img in calibration_images))
+
+    def segment_array(self, images: np.ndarray) -> np.ndarray:
+        """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
+        h, w = int(images.shape[1]), int(images.shape[2])
+        x = core_input(images, self.normalisation)
+        with torch.inference_mode(), warnings.catch_warnings():
+            # the downsamplers' cat of conv and pool outputs of different scales: quantised cat then
+            # dequantises, concatenates and requantises (slower, and measured by the trial)
+            warnings.filterwarnings("ignore", message="All inputs of this cat operator")
+            out = self.core(x)[:, :, :h, :w]
+            return out.argmax(dim=1).to(torch.uint8).numpy()
+
+    def segment(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """A list of H x W x 3 uint8 images (any sizes) -> their labels, same order."""
+        return [self.segment_array(np.asarray(img)[None])[0] for img in images]
