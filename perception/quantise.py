@@ -51,9 +51,11 @@ def core_input(images: np.ndarray, normalisation: dict) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last)
 
 
-def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor]) -> nn.Module:
+def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor], keep_float: Sequence[str] = ()) -> nn.Module:
     """An int8 copy of net's encoder + decoder, its activation ranges observed on `calibration`
-    (core inputs, see core_input). ValueError when no calibration input is given."""
+    (core inputs, see core_input); the modules named in keep_float (e.g. "decoder.output_conv",
+    the layer whose rounding moves the argmax most) stay fp32. ValueError when no calibration
+    input is given or a name is not a module of the network."""
     from torch.ao.quantization import get_default_qconfig_mapping
     from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
 
@@ -61,13 +63,21 @@ def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor]) -> nn.Module
         raise RuntimeError(f"torch {torch.__version__} has no {BACKEND!r} quantised engine or FX quantisation")
     torch.backends.quantized.engine = BACKEND
     core = _Core(copy.deepcopy(net)).eval()
+    names = dict(core.named_modules())
+    missing = [n for n in keep_float if n not in names or not n]
+    if missing:
+        raise ValueError(f"keep_float: not modules of ERFNet: {', '.join(map(repr, missing))} "
+                         f"(e.g. 'decoder.output_conv', 'encoder.initial_block')")
+    qconfig = get_default_qconfig_mapping(BACKEND)
+    for name in keep_float:
+        qconfig = qconfig.set_module_name(name, None)
     batches = iter(calibration)
     first = next(batches, None)
     if first is None:
         raise ValueError("calibration: expected at least one input, got none")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # FX's deprecation notice in favour of torchao
-        prepared = prepare_fx(core, get_default_qconfig_mapping(BACKEND), (first,))
+        prepared = prepare_fx(core, qconfig, (first,))
         with torch.inference_mode():
             prepared(first)
             for x in batches:
@@ -79,12 +89,14 @@ class Int8Segmenter:
     """uint8 RGB images -> uint8 labels through an int8 ERFNet (the trial's counterpart of
     perception.inference.Segmenter.segment)."""
 
-    def __init__(self, net: ERFNet, normalisation: dict, calibration_images: Sequence[np.ndarray]) -> None:
+    def __init__(self, net: ERFNet, normalisation: dict, calibration_images: Sequence[np.ndarray],
+                 keep_float: Sequence[str] = ()) -> None:
         if len(calibration_images) == 0:
             raise ValueError("calibration_images: expected at least one image, got none")
         self.normalisation = validate_normalisation(normalisation, "Int8Segmenter normalisation")
+        self.keep_float = tuple(keep_float)
         self.core = quantise_core(net, (core_input(np.asarray(img)[None], self.normalisation)
-                                        for img in calibration_images))
+                                        for img in calibration_images), self.keep_float)
 
     def segment_array(self, images: np.ndarray) -> np.ndarray:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""

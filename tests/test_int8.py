@@ -74,3 +74,11 @@ def test_int8_random_erfnet_keeps_most_labels_of_fp32():
     assert seg.segment([img[0], img[0]])[1].shape == (20, 30)
     with pytest.raises(ValueError, match="calibration_images"):
         Int8Segmenter(net, DEFAULT_NORMALISATION, [])
+
+
+def test_keep_float_names_must_be_modules():
+    from perception.quantise import backend_available, quantise_core
+    if not backend_available():
+        pytest.skip("no x86 quantised engine / FX quantisation in this torch")
+    with pytest.raises(ValueError, match="keep_float: not modules of ERFNet: 'decoder.nope'"):
+        quantise_core(ERFNet(), [torch.zeros(1, 3, 8, 8)], keep_float=["decoder.nope"])
