@@ -26,15 +26,18 @@ from perception.inference import _Core, normalise_batch
 from perception.weights import validate_normalisation
 
 BACKEND = "x86"
+BACKENDS = ("x86", "onednn", "fbgemm")
+"""Quantised engines tried: x86 (fbgemm or oneDNN per op; 7-bit activations, reduce_range, as
+CPUs without VNNI saturate 8-bit products), onednn (full 8-bit activations), fbgemm."""
 
 
-def backend_available() -> bool:
-    """True where this torch has the x86 quantised engine and the FX quantisation flow."""
+def backend_available(backend: str = BACKEND) -> bool:
+    """True where this torch has this quantised engine and the FX quantisation flow."""
     try:
         from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx  # noqa: F401
     except ImportError:
         return False
-    return BACKEND in torch.backends.quantized.supported_engines
+    return backend in torch.backends.quantized.supported_engines
 
 
 def core_input(images: np.ndarray, normalisation: dict) -> torch.Tensor:
@@ -51,7 +54,8 @@ def core_input(images: np.ndarray, normalisation: dict) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last)
 
 
-def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor], keep_float: Sequence[str] = ()) -> nn.Module:
+def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor], keep_float: Sequence[str] = (),
+                  backend: str = BACKEND) -> nn.Module:
     """An int8 copy of net's encoder + decoder, its activation ranges observed on `calibration`
     (core inputs, see core_input); the modules named in keep_float (e.g. "decoder.output_conv",
     the layer whose rounding moves the argmax most) stay fp32. ValueError when no calibration
@@ -59,16 +63,18 @@ def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor], keep_float: 
     from torch.ao.quantization import get_default_qconfig_mapping
     from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
 
-    if not backend_available():
-        raise RuntimeError(f"torch {torch.__version__} has no {BACKEND!r} quantised engine or FX quantisation")
-    torch.backends.quantized.engine = BACKEND
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    if not backend_available(backend):
+        raise RuntimeError(f"torch {torch.__version__} has no {backend!r} quantised engine or FX quantisation")
+    torch.backends.quantized.engine = backend  # process-wide: the int8 kernels run on this engine
     core = _Core(copy.deepcopy(net)).eval()
     names = dict(core.named_modules())
     missing = [n for n in keep_float if n not in names or not n]
     if missing:
         raise ValueError(f"keep_float: not modules of ERFNet: {', '.join(map(repr, missing))} "
                          f"(e.g. 'decoder.output_conv', 'encoder.initial_block')")
-    qconfig = get_default_qconfig_mapping(BACKEND)
+    qconfig = get_default_qconfig_mapping(backend)
     for name in keep_float:
         qconfig = qconfig.set_module_name(name, None)
     batches = iter(calibration)
@@ -90,13 +96,14 @@ class Int8Segmenter:
     perception.inference.Segmenter.segment)."""
 
     def __init__(self, net: ERFNet, normalisation: dict, calibration_images: Sequence[np.ndarray],
-                 keep_float: Sequence[str] = ()) -> None:
+                 keep_float: Sequence[str] = (), backend: str = BACKEND) -> None:
         if len(calibration_images) == 0:
             raise ValueError("calibration_images: expected at least one image, got none")
         self.normalisation = validate_normalisation(normalisation, "Int8Segmenter normalisation")
         self.keep_float = tuple(keep_float)
+        self.backend = backend
         self.core = quantise_core(net, (core_input(np.asarray(img)[None], self.normalisation)
-                                        for img in calibration_images), self.keep_float)
+                                        for img in calibration_images), self.keep_float, backend)
 
     def segment_array(self, images: np.ndarray) -> np.ndarray:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""

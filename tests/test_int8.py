@@ -82,3 +82,9 @@ def test_keep_float_names_must_be_modules():
         pytest.skip("no x86 quantised engine / FX quantisation in this torch")
     with pytest.raises(ValueError, match="keep_float: not modules of ERFNet: 'decoder.nope'"):
         quantise_core(ERFNet(), [torch.zeros(1, 3, 8, 8)], keep_float=["decoder.nope"])
+
+
+def test_unknown_backend_is_named():
+    from perception.quantise import quantise_core
+    with pytest.raises(ValueError, match="backend: expected one of x86, onednn, fbgemm, got 'qnnpack'"):
+        quantise_core(ERFNet(), [torch.zeros(1, 3, 8, 8)], backend="qnnpack")

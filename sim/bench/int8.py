@@ -115,7 +115,7 @@ def _lookup(samples, labels: Sequence[np.ndarray]) -> Callable[[list[np.ndarray]
 
 
 def run_trial(weights=None, calib: int = 32, per_gsd: int = 16, repeats: int = 8, threads: int = 2,
-              renderer: str = "auto", keep_float: Sequence[str] = (),
+              renderer: str = "auto", keep_float: Sequence[str] = (), backend: str = "x86",
               log: Callable[[str], None] = lambda s: None) -> dict:
     """The measured trial; returns the figures and the verdict (JSON-ready)."""
     import torch
@@ -136,7 +136,7 @@ def run_trial(weights=None, calib: int = 32, per_gsd: int = 16, repeats: int = 8
         seg.warmup()
     net, meta = load_weights(weights)
     t0 = time.perf_counter()
-    int8 = Int8Segmenter(net, meta["input_normalisation"], calib_imgs, keep_float)
+    int8 = Int8Segmenter(net, meta["input_normalisation"], calib_imgs, keep_float, backend)
     quantise_s = time.perf_counter() - t0
     torch.set_num_threads(threads)
     for _ in range(2):  # first runs (weight packing), as the float paths' warm-up
@@ -163,7 +163,7 @@ def run_trial(weights=None, calib: int = 32, per_gsd: int = 16, repeats: int = 8
     miou_int8 = {b: s["miou"] for b, s in scores_int8[field].items()}
     ship, failures = verdict(speedup, agreement, miou_fp32, miou_int8)
     return {
-        "weights": str(weights), "image": "480x360", "threads": threads, "backend": "torch FX x86 (fbgemm/onednn)",
+        "weights": str(weights), "image": "480x360", "threads": threads, "backend": f"torch FX, engine {backend}",
         "keep_float": list(keep_float), "calibration_images": len(calib_imgs), "calibration_fields": "procedural training seeds (train split)",
         "heldout_field": field, "heldout_images_per_gsd": per_gsd, "repeats": repeats,
         "ms": {n: round(v, 1) for n, v in ms.items()}, "best_float": best_float,

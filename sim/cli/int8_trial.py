@@ -28,12 +28,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=_at_least("--repeats", 1), default=8, help="timed images per path, interleaved (default 8)")
     p.add_argument("--threads", type=_at_least("--threads", 1), default=2, help="torch threads for every path (default 2)")
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
+    p.add_argument("--backend", default="x86", choices=("x86", "onednn", "fbgemm"), help="quantised engine (default x86)")
     p.add_argument("--keep-float", default="", help="comma-separated ERFNet modules kept fp32 (e.g. decoder.output_conv)")
     args = p.parse_args(argv)
-    from perception.quantise import BACKEND, backend_available
+    from perception.quantise import backend_available
 
-    if not backend_available():
-        print(f"int8-trial: this torch has no {BACKEND!r} quantised engine or FX quantisation", file=sys.stderr)
+    if not backend_available(args.backend):
+        print(f"int8-trial: this torch has no {args.backend!r} quantised engine or FX quantisation", file=sys.stderr)
         return 2
     from perception.erfnet import ERFNet
     from sim.bench.int8 import run_trial
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in keep_float if n not in modules]
     if unknown:
         p.error(f"argument --keep-float: not modules of ERFNet: {', '.join(unknown)} (e.g. decoder.output_conv)")
-    out = run_trial(args.weights, args.calib, args.per_gsd, args.repeats, args.threads, args.renderer, keep_float,
+    out = run_trial(args.weights, args.calib, args.per_gsd, args.repeats, args.threads, args.renderer, keep_float, args.backend,
                     log=lambda s: print(s, file=sys.stderr, flush=True))
     for b in out["miou_fp32"]:
         print(f"GSD {b} cm/px: mIoU fp32 {out['miou_fp32'][b]:.4f}  int8 {out['miou_int8'].get(b, float('nan')):.4f}")
