@@ -28,7 +28,8 @@ from perception.weights import validate_normalisation
 BACKEND = "x86"
 BACKENDS = ("x86", "onednn", "fbgemm")
 """Quantised engines tried: x86 (fbgemm or oneDNN per op; 7-bit activations, reduce_range, as
-CPUs without VNNI saturate 8-bit products), onednn (full 8-bit activations), fbgemm."""
+CPUs without VNNI saturate 8-bit products), onednn (full 8-bit activations; the transposed
+convolutions stay fp32), fbgemm."""
 
 
 def backend_available(backend: str = BACKEND) -> bool:
@@ -75,6 +76,8 @@ def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor], keep_float: 
         raise ValueError(f"keep_float: not modules of ERFNet: {', '.join(map(repr, missing))} "
                          f"(e.g. 'decoder.output_conv', 'encoder.initial_block')")
     qconfig = get_default_qconfig_mapping(backend)
+    if backend == "onednn":  # oneDNN's int8 deconvolution takes no output_padding: the upsamplers stay fp32
+        qconfig = qconfig.set_object_type(nn.ConvTranspose2d, None)
     for name in keep_float:
         qconfig = qconfig.set_module_name(name, None)
     batches = iter(calibration)
