@@ -16,6 +16,7 @@ from sim.core.classes import CLASS_NAMES, IGNORE
 from sim.core.datamask import DataMask
 from sim.core.geometry import Rect
 from sim.core.io import array_digest
+from sim.core.window import RasterWindow, read_window
 
 RGB_BANDS: tuple[str, ...] = ("red", "green", "blue")
 """What the three image channels hold, in order."""
@@ -85,6 +86,14 @@ class Field:
     @property
     def height_m(self) -> float:
         return self.height_px * self.gsd_m
+
+    def window(self, rect: Rect, gsd_m: float | None = None) -> RasterWindow:
+        """The rasters inside the world rectangle `rect` at gsd_m (a whole multiple of the field's,
+        default the field's own), read from the arrays (see sim.core.window)."""
+        return read_window(self._read, self.rgb.shape[:2], self.gsd_m, rect, self.gsd_m if gsd_m is None else gsd_m)
+
+    def _read(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.rgb[r0:r1, c0:c1], self.labels[r0:r1, c0:c1]
 
     def world_to_pixel_matrix(self) -> np.ndarray:
         """3x3 affine map from world ground (x, y, 1) to field pixels (u, v, 1)."""

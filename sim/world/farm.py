@@ -2,7 +2,8 @@
 whole raster in memory: the `farm` preset of spec 'synthetic:SEED[:WxH]:farm[-wNN]'.
 
     field = FarmField(7, 300, 300)               # or resolve_farm_field("synthetic:7:300x300:farm")
-    rgb, labels = field.window(r0, r1, c0, c1)   # any window, from cached tiles (painted lazily)
+    win = field.window(Rect(x0, y0, x1, y1), 0.04)  # a world rectangle at 4 cm/px (sim.core.window)
+    rgb, labels = field.pixels(r0, r1, c0, c1)   # any pixel window, from cached tiles (painted lazily)
     rgb, labels = field.tile(i, j)               # a 4096 px tile, memory-mapped read-only
     field.generate(workers=2)                    # paint every missing tile in 2 processes
     rgb, shares = field.overview(0.1)            # 10 cm/px thumbnail without painting the raster
@@ -30,6 +31,7 @@ from sim.core.field import RGB_BANDS, Field
 from sim.core.geometry import Rect
 from sim.core.io import array_digest, atomic_dir, content_key
 from sim.core.io import cache_dir as core_cache_dir
+from sim.core.window import RasterWindow, read_window
 from sim.world.farm_layout import (
     FARM_GSD_M,
     FARM_VERSION,
@@ -147,13 +149,13 @@ class FarmField:
     @property
     def rgb(self) -> np.ndarray:
         raise AttributeError(f"farm field {self.name} is tiled ({self.height_px} x {self.width_px} px): it has no whole-field "
-                             "rgb array; read .window(r0, r1, c0, c1) or .tile(i, j), or .to_field() for fields up to "
+                             "rgb array; read .window(rect, gsd_m), .pixels(r0, r1, c0, c1) or .tile(i, j), or .to_field() for fields up to "
                              f"{MAX_WHOLE_PIXELS:,} px")
 
     @property
     def labels(self) -> np.ndarray:
         raise AttributeError(f"farm field {self.name} is tiled ({self.height_px} x {self.width_px} px): it has no whole-field "
-                             "labels array; read .window(r0, r1, c0, c1), .tile(i, j) or .label_blocks()")
+                             "labels array; read .window(rect, gsd_m), .pixels(r0, r1, c0, c1), .tile(i, j) or .label_blocks()")
 
     # -- pixels
 
@@ -172,8 +174,19 @@ class FarmField:
         """(rgb, labels) of tile (i, j), memory-mapped read-only (painted on first use)."""
         return self.tiles.tile(i, j)
 
-    def window(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
-        """(rgb, labels) of pixels [r0, r1) x [c0, c1), from the tiles (painting the missing ones)."""
+    def window(self, *args, **kwargs):
+        """window(rect, gsd_m=None): the RasterWindow of a world rectangle at gsd_m, as Field.window
+        (sim.core.window), read from the tiles; window(r0, r1, c0, c1): (rgb, labels) of field
+        pixels [r0, r1) x [c0, c1).  Both paint the missing tiles they touch."""
+        if args and isinstance(args[0], Rect) or "rect" in kwargs:
+            return self._window_m(*args, **kwargs)
+        return self.pixels(*args, **kwargs)
+
+    def _window_m(self, rect: Rect, gsd_m: float | None = None) -> RasterWindow:
+        return read_window(self.tiles.window, self.shape, self.gsd_m, rect, self.gsd_m if gsd_m is None else gsd_m)
+
+    def pixels(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        """(rgb, labels) of field pixels [r0, r1) x [c0, c1), from the tiles (painting the missing ones)."""
         return self.tiles.window(r0, r1, c0, c1)
 
     def render_window(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:

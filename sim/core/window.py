@@ -1,0 +1,113 @@
+"""A read-only window of a field's rasters: a world rectangle at a resolution, from any pixel source.
+
+Why: a farm field (sim.world.farm) is too large to hold whole, so every stage that reads the
+ground (textures, labels, overviews) asks for the part it needs, `field.window(rect, gsd_m)`,
+and a plain Field answers the same call from its arrays ("real fields stay real, through the
+same tiles").
+
+The window is snapped outwards to whole blocks of k = gsd_m / field gsd field pixels, the block
+grid anchored at field pixel (0, 0) (the north-west corner), so that windows of the same
+resolution agree texel for texel where they overlap, and a window at 2**L field pixels is
+exactly the LOD level L of the tiles in sim.world.ground.  The image is the block mean
+(cv2.INTER_AREA), labels the block's centre pixel (field_map's ground-truth sampling).
+Outside the field the image repeats the edge pixels (as the ground textures' padding does) and
+labels are IGNORE.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sim.core.classes import IGNORE
+from sim.core.geometry import Rect
+
+Read = Callable[[int, int, int, int], tuple[np.ndarray, np.ndarray]]
+"""read(r0, r1, c0, c1) -> (rgb, labels) of field pixels [r0, r1) x [c0, c1), all inside the field."""
+
+MAX_WINDOW_READ_PX = 200_000_000  # field pixels one window may read (a guard against reading a farm whole)
+_SNAP_TOL = 1e-6  # a rectangle edge within this many pixels of a block edge is on it (float metres)
+
+
+@dataclass(frozen=True, eq=False)
+class RasterWindow:
+    """Field pixels [r0, r0 + k * h) x [c0, c0 + k * w) at k field pixels per window pixel.
+
+    rgb: h x w x 3 uint8; labels: h x w uint8; rect: the world rectangle covered (the request
+    snapped outwards); gsd_m: metres per window pixel.
+    """
+
+    rgb: np.ndarray
+    labels: np.ndarray
+    rect: Rect
+    gsd_m: float
+    r0: int
+    c0: int
+    step: int
+
+    def field_to_window_matrix(self) -> np.ndarray:
+        """3x3 affine map from field pixels (u, v, 1) to window pixels (both continuous, centres at +0.5)."""
+        s = 1.0 / self.step
+        return np.array([[s, 0.0, -self.c0 * s], [0.0, s, -self.r0 * s], [0.0, 0.0, 1.0]])
+
+
+def window_step(gsd_m: float, field_gsd_m: float) -> int:
+    """Field pixels per window pixel; gsd_m must be a whole multiple of the field's GSD."""
+    if not (gsd_m > 0 and math.isfinite(gsd_m)):
+        raise ValueError(f"window gsd_m must be a finite number > 0 m/px, got {gsd_m!r}")
+    k = gsd_m / field_gsd_m
+    step = round(k)
+    if step < 1 or abs(k - step) > 1e-6 * max(1.0, k):
+        raise ValueError(f"window gsd_m {gsd_m!r} must be a whole multiple (>= 1) of the field's {field_gsd_m!r} m/px")
+    return step
+
+
+def snap_window(rect: Rect, field_height_px: int, field_gsd_m: float, step: int) -> tuple[int, int, int, int]:
+    """(r0, r1, c0, c1) field pixels of `rect` snapped outwards to blocks of `step` px (see module notes)."""
+    if rect.width <= 0 or rect.height <= 0:
+        raise ValueError(f"window rect must have an area, got {rect}")
+    u0, u1 = rect.x0 / field_gsd_m, rect.x1 / field_gsd_m
+    v0, v1 = field_height_px - rect.y1 / field_gsd_m, field_height_px - rect.y0 / field_gsd_m
+    c0 = step * math.floor(u0 / step + _SNAP_TOL)
+    c1 = step * math.ceil(u1 / step - _SNAP_TOL)
+    r0 = step * math.floor(v0 / step + _SNAP_TOL)
+    r1 = step * math.ceil(v1 / step - _SNAP_TOL)
+    return r0, max(r1, r0 + step), c0, max(c1, c0 + step)
+
+
+def _clamped(a: int, b: int, n: int) -> tuple[int, int]:
+    """The part of [a, b) inside [0, n), or the nearest edge pixel when they do not meet."""
+    lo = min(max(a, 0), n - 1)
+    hi = max(min(b, n), lo + 1)
+    return lo, hi
+
+
+def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Rect, gsd_m: float) -> RasterWindow:
+    """The window of `rect` at gsd_m of a field of `shape` (rows, cols) whose pixels `read` returns."""
+    h, w = int(shape[0]), int(shape[1])
+    step = window_step(gsd_m, field_gsd_m)
+    r0, r1, c0, c1 = snap_window(rect, h, field_gsd_m, step)
+    if (r1 - r0) * (c1 - c0) > MAX_WINDOW_READ_PX:
+        raise ValueError(f"window {rect} reads {(r1 - r0) * (c1 - c0):,} field px, above the limit of "
+                         f"{MAX_WINDOW_READ_PX:,}; ask for less, or for a coarser overview")
+    ra, rb = _clamped(r0, r1, h)
+    ca, cb = _clamped(c0, c1, w)
+    rgb, lab = read(ra, rb, ca, cb)
+    rgb, lab = np.asarray(rgb), np.asarray(lab)
+    if (ra, rb, ca, cb) != (r0, r1, c0, c1):
+        rows = np.clip(np.arange(r0, r1), ra, rb - 1) - ra
+        cols = np.clip(np.arange(c0, c1), ca, cb - 1) - ca
+        rgb = rgb[rows][:, cols]
+        inside_r = (np.arange(r0, r1) >= 0) & (np.arange(r0, r1) < h)
+        inside_c = (np.arange(c0, c1) >= 0) & (np.arange(c0, c1) < w)
+        lab = np.where(inside_r[:, None] & inside_c[None, :], lab[rows][:, cols], np.uint8(IGNORE)).astype(np.uint8)
+    oh, ow = (r1 - r0) // step, (c1 - c0) // step
+    if step > 1:
+        rgb = cv2.resize(np.ascontiguousarray(rgb), (ow, oh), interpolation=cv2.INTER_AREA)
+        lab = lab[step // 2::step, step // 2::step]
+    win_rect = Rect(c0 * field_gsd_m, (h - r1) * field_gsd_m, c1 * field_gsd_m, (h - r0) * field_gsd_m)
+    return RasterWindow(rgb=np.ascontiguousarray(rgb), labels=np.ascontiguousarray(lab), rect=win_rect,
+                        gsd_m=step * field_gsd_m, r0=r0, c0=c0, step=step)
