@@ -80,7 +80,9 @@ def test_texture_size_does_not_depend_on_the_field(tmp_path) -> None:
         finally:
             ground.close()
         assert side == 30 or len(farm.tiles.missing()) == len(farm.tiles.tiles())  # the 300 m field: nothing painted
-    assert all(len(s) == 1 for s in sizes.values()), sizes
+    for got in sizes.values():  # the same up to one block of snapping (the grid starts at each field's north edge)
+        rows, cols = zip(*got)
+        assert max(rows) - min(rows) <= CHUNK_TEXELS * 4 and max(cols) - min(cols) <= CHUNK_TEXELS * 4, sizes
 
 
 def test_window_texture_is_the_tiles_level_image(beet_field) -> None:

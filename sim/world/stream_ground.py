@@ -41,9 +41,9 @@ from sim.core.window import snap_window
 from sim.world.ground import MAX_TILE_PX, TextureVariant, lod_level, make_nearest_texture, max_level, nearest_variant
 from sim.world.render import load_renderer
 
-CHUNK_TEXELS = 32  # windows start and end on blocks of this many texels of their level
-MARGIN_TEXELS = 8  # texels of margin around the footprint's bounding box
-TEXTURE_BUDGET_MB = 128.0  # raw texture bytes a render client may hold before it is reopened
+CHUNK_TEXELS = 8  # windows start and end on blocks of this many texels of their level (even: see the notes)
+MARGIN_TEXELS = 4  # texels of margin around the footprint's bounding box (EGL blends 2 of the next level)
+TEXTURE_BUDGET_MB = 64.0  # raw texture bytes a render client may hold before it is reopened
 _HIDDEN_Z = -1.0e6  # where unused quads wait (beyond every far plane)
 
 _QUAD_OBJ = """# streamed ground quad in metres (south-west corner at the origin), the whole texture on it
