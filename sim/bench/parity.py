@@ -80,8 +80,11 @@ def _mad(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
 
 
 def _texture_mb(world: World) -> float:
-    """Size of the textures the world's ground has loaded (their cached files), MB."""
+    """Size of the textures the world's ground has loaded (their cached files; a streamed
+    ground: the raw textures its render client holds now), MB."""
     g = world.ground
+    if world.streamed:
+        return g.held_mb
     return sum(g.cache.variant_path(t.spec, v).stat().st_size for t in g.tiles for v in t.textures) / 1e6
 
 
@@ -100,7 +103,7 @@ def gt_class_miou(conf: np.ndarray) -> float:
 
 
 def measure_field(spec: str, segmenter, *, gsd_levels_cm=LEVELS_CM, poses: int = 10, before: bool = True,
-                  seed: int = 0, camera: CameraModel | None = None) -> dict:
+                  seed: int = 0, camera: CameraModel | None = None, ground: str = "auto") -> dict:
     """Per GSD level: MADs, mIoUs and capture times of each renderer at the same poses (see module doc)."""
     from perception.metrics import confusion_matrix, evaluate, scores_from_confusion
 
@@ -109,10 +112,10 @@ def measure_field(spec: str, segmenter, *, gsd_levels_cm=LEVELS_CM, poses: int =
     rng = np.random.default_rng(seed)
     worlds: dict[str, World] = {}
     try:
-        worlds["egl"] = World(field, "egl")
-        worlds["tiny"] = World(field, "tiny")
+        worlds["egl"] = World(field, "egl", ground=ground)
+        worlds["tiny"] = World(field, "tiny", ground=ground)
         if before:
-            worlds["tiny_before"] = World(field, "tiny", match_egl=False)
+            worlds["tiny_before"] = World(field, "tiny", match_egl=False, ground=ground)
         rows = []
         for level in gsd_levels_cm:
             gsd = level / 100.0
@@ -162,7 +165,7 @@ def measure_field(spec: str, segmenter, *, gsd_levels_cm=LEVELS_CM, poses: int =
         for w in worlds.values():
             w.close()
     return {"field": spec, "field_px": [field.width_px, field.height_px], "field_gsd_cm": 100 * field.gsd_m,
-            "rows": rows, "texture_mb": textures}
+            "rows": rows, "texture_mb": textures, "ground": ground}
 
 
 # ---------------------------------------------------------------- the CI mission

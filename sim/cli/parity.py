@@ -96,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
                     default=LEVELS_CM, help="GSD levels in cm/px, comma separated (default 1,1.5,2,2.5,3)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--before", action="store_true", help="also TinyRenderer with the plain LOD levels (before the fix)")
+    ap.add_argument("--ground", default="auto", choices=("auto", "tiles", "stream"),
+                    help="the worlds' ground: whole-field tiles, streamed windows, or auto (streamed above 100 Mpx)")
     ap.add_argument("--mission", action="store_true", help="also fly the CI mission with each renderer and compare decisions")
     ap.add_argument("--price-scales", default="1,0",
                     help="price scales of the CI missions (default 1,0: as CI, and one that descends)")
@@ -110,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         segmenter.warmup()
         levels = args.gsd_levels_cm
         for spec in (args.fields.split(",") if args.fields else default_fields()):
-            res = measure_field(spec, segmenter, gsd_levels_cm=levels, poses=args.poses, before=args.before, seed=args.seed)
+            res = measure_field(spec, segmenter, gsd_levels_cm=levels, poses=args.poses, before=args.before, seed=args.seed,
+                                ground=args.ground)
             print_field(res)
             out["fields"].append(res)
             sys.stdout.flush()

@@ -98,12 +98,15 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
     rgb, lab = read(ra, rb, ca, cb)
     rgb, lab = np.asarray(rgb), np.asarray(lab)
     if (ra, rb, ca, cb) != (r0, r1, c0, c1):
-        rows = np.clip(np.arange(r0, r1), ra, rb - 1) - ra
-        cols = np.clip(np.arange(c0, c1), ca, cb - 1) - ca
-        rgb = rgb[rows][:, cols]
-        inside_r = (np.arange(r0, r1) >= 0) & (np.arange(r0, r1) < h)
-        inside_c = (np.arange(c0, c1) >= 0) & (np.arange(c0, c1) < w)
-        lab = np.where(inside_r[:, None] & inside_c[None, :], lab[rows][:, cols], np.uint8(IGNORE)).astype(np.uint8)
+        if r0 <= ra and rb <= r1 and c0 <= ca and cb <= c1:  # the window holds the field part it read: pad it
+            pads = (ra - r0, r1 - rb, ca - c0, c1 - cb)
+            rgb = cv2.copyMakeBorder(np.ascontiguousarray(rgb), *pads, cv2.BORDER_REPLICATE)
+            lab = cv2.copyMakeBorder(np.ascontiguousarray(lab), *pads, cv2.BORDER_CONSTANT, value=IGNORE)
+        else:  # no overlap on an axis: the nearest edge pixel, repeated
+            rows = np.clip(np.arange(r0, r1), ra, rb - 1) - ra
+            cols = np.clip(np.arange(c0, c1), ca, cb - 1) - ca
+            rgb = rgb[rows][:, cols]
+            lab = np.full((r1 - r0, c1 - c0), IGNORE, np.uint8)
     oh, ow = (r1 - r0) // step, (c1 - c0) // step
     if step > 1:
         rgb = cv2.resize(np.ascontiguousarray(rgb), (ow, oh), interpolation=cv2.INTER_AREA)

@@ -40,6 +40,7 @@ from sim.core.io import cache_dir as core_cache_dir
 from sim.core.window import snap_window
 from sim.world.ground import MAX_TILE_PX, TextureVariant, lod_level, make_nearest_texture, max_level, nearest_variant
 from sim.world.render import load_renderer
+from sim.world.tiles import THUMB_FACTOR
 
 CHUNK_TEXELS = 8  # windows start and end on blocks of this many texels of their level (even: see the notes)
 MARGIN_TEXELS = 4  # texels of margin around the footprint's bounding box (EGL blends 2 of the next level)
@@ -268,8 +269,8 @@ def overview_image(field, max_px: int = OVERVIEW_PX) -> np.ndarray:
     (the chase view of the mission video shows it; captures never do)."""
     k = max(1, math.ceil(max(field.width_px, field.height_px) / max_px))
     overview = getattr(field, "overview", None)
-    if callable(overview):
-        rgb = overview(field.gsd_m * k)[0]
+    if callable(overview):  # a farm field: its tiles' thumbnails once painted (16 px blocks), else its layout
+        rgb = overview(field.gsd_m * (THUMB_FACTOR * math.ceil(k / THUMB_FACTOR) if field.is_generated else k))[0]
     else:
         rgb = np.asarray(field.rgb[k // 2::k, k // 2::k])
     h, w = rgb.shape[:2]
