@@ -19,6 +19,7 @@ from sim.world.stream_ground import (
     StreamedGround,
     WindowKey,
     footprint_window,
+    overview_image,
     texel_count,
     window_texture,
 )
@@ -166,3 +167,17 @@ def test_tiled_farm_field_flies_streamed(tmp_path) -> None:
             np.testing.assert_array_equal(cap.rgb, cref.rgb)
             np.testing.assert_array_equal(cap.labels, warp_labels(whole.labels, cap.image_to_field, cam.image_width_px,
                                                                   cam.image_height_px))
+
+
+def test_overview_image_is_coarse_and_row_aligned(tmp_path) -> None:
+    """The flight client's overview: every k-th pixel of a plain field, a farm field's own overview;
+    widths a multiple of 4 (EGL's row alignment), the longest side within the limit."""
+    rng = np.random.default_rng(2)
+    f = Field("r", rng.integers(0, 256, (301, 460, 3), dtype=np.uint8), np.zeros((301, 460), np.uint8), 0.01)
+    img = overview_image(f, max_px=100)  # k = 5: 60 x 92 samples, 92 already a multiple of 4
+    np.testing.assert_array_equal(img, f.rgb[2::5, 2::5])
+    g = Field("r", f.rgb[:, :450].copy(), np.zeros((301, 450), np.uint8), 0.01)
+    assert overview_image(g, max_px=100).shape == (60, 92, 3)  # 90 samples wide, widened to 92
+    farm = FarmField(4, 30, 30, cache_dir=tmp_path, tile_px=1024)  # nothing painted: from the layout
+    img = overview_image(farm, max_px=256)
+    assert max(img.shape[:2]) <= 256 + 3 and img.shape[1] % 4 == 0 and farm.tiles.missing() == farm.tiles.tiles()
