@@ -32,6 +32,7 @@ from perception.fusion import NUM_CLASSES, BayesFusion
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
 from sim.core.classes import IGNORE, UNOBSERVED, label_thumbnail
 from sim.core.field import Field
+from sim.core.window import centre_labels
 
 _OUTSIDE = 255  # border value of the warp: cell centre outside the image
 
@@ -147,7 +148,7 @@ class FieldMap:
                 raise ValueError(f"cell_m must be > 0 m, got {cell_m!r}")
             k = max(1, int(round(cell_m / field.gsd_m)))
         fmap = cls(field.height_px, field.width_px, k, fusion, levels_m)
-        fmap.attach_truth(fmap.ground_truth(field.labels))
+        fmap.attach_truth(centre_labels(field, k))  # = ground_truth(field.labels), read tile by tile for a tiled field
         return fmap
 
     def attach_truth(self, truth: np.ndarray) -> None:
@@ -203,6 +204,10 @@ class FieldMap:
     def add_capture(self, capture, labels: np.ndarray) -> int:
         """Fuse the segmentation `labels` of a sim.core.capture.Capture."""
         return self.add(labels, capture.image_to_field, capture.gsd_m)
+
+    def truth_of(self, field) -> np.ndarray:
+        """The ground truth on this grid: the attached one, else computed from the field's labels."""
+        return self.truth if self.truth is not None else centre_labels(field, self.cell_px)
 
     def ground_truth(self, field_labels: np.ndarray) -> np.ndarray:
         """Field ground truth on this map's grid (label at each cell's centre pixel)."""

@@ -111,6 +111,6 @@ def map_scores_in(field_map: FieldMap, field: Field, rect: Rect) -> Segmentation
     r_sel = (rows_y >= rect.y0) & (rows_y < rect.y1)
     if not c_sel.any() or not r_sel.any():
         raise ValueError(f"evaluation region {rect} contains no map cell of field {field.name!r}")
-    truth = field_map.ground_truth(field.labels)[np.ix_(r_sel, c_sel)]
+    truth = field_map.truth_of(field)[np.ix_(r_sel, c_sel)]
     pred = field_map.labels[np.ix_(r_sel, c_sel)]
     return scores_from_confusion(confusion_matrix(truth, pred))

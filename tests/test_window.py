@@ -9,7 +9,7 @@ import pytest
 from sim.core.classes import IGNORE
 from sim.core.field import Field
 from sim.core.geometry import Rect
-from sim.core.window import snap_window, window_step
+from sim.core.window import centre_labels, snap_window, window_step
 from sim.world.farm import FarmField
 
 
@@ -88,3 +88,16 @@ def test_farm_window_equals_the_crop_of_the_whole_raster(farm, whole, gsd_m) -> 
     np.testing.assert_array_equal(win.labels, whole.labels[r0 + k // 2: r0 + k * h: k, c0 + k // 2: c0 + k * w: k])
     _rgb, lab = farm.window(900, 1100, 1000, 1050)  # the pixel form still answers
     np.testing.assert_array_equal(lab, whole.labels[900:1100, 1000:1050])
+
+
+@pytest.mark.parametrize("step", [1, 3, 4, 7])
+def test_centre_labels_from_tiles_equal_the_whole_raster(farm, whole, step) -> None:
+    """The map's ground truth (each cell's centre pixel), tile by tile, is the whole raster's (1024 px tiles: cells straddle seams)."""
+    from perception.field_map import FieldMap
+
+    got = centre_labels(farm, step)
+    np.testing.assert_array_equal(got, centre_labels(whole, step))
+    fmap = FieldMap(whole.height_px, whole.width_px, step)
+    np.testing.assert_array_equal(got, fmap.ground_truth(whole.labels))
+    with pytest.raises(ValueError, match="step"):
+        centre_labels(whole, 0)

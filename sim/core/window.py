@@ -114,3 +114,27 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
     win_rect = Rect(c0 * field_gsd_m, (h - r1) * field_gsd_m, c1 * field_gsd_m, (h - r0) * field_gsd_m)
     return RasterWindow(rgb=np.ascontiguousarray(rgb), labels=np.ascontiguousarray(lab), rect=win_rect,
                         gsd_m=step * field_gsd_m, r0=r0, c0=c0, step=step)
+
+
+def centre_labels(field, step: int) -> np.ndarray:
+    """The field's label at the centre pixel of every whole step x step cell ((H // step) x
+    (W // step), partial cells at the east and south edges dropped): the ground truth of a map
+    with cells of `step` pixels (perception.field_map).  A tiled field (one with label_blocks) is
+    read tile by tile, so only the result is ever whole."""
+    if int(step) != step or step < 1:
+        raise ValueError(f"step must be a positive integer, got {step!r}")
+    step = int(step)
+    gh, gw = field.height_px // step, field.width_px // step
+    blocks = getattr(field, "label_blocks", None)
+    if not callable(blocks):
+        return np.ascontiguousarray(np.asarray(field.labels)[step // 2: gh * step: step, step // 2: gw * step: step])
+    out = np.full((gh, gw), IGNORE, np.uint8)
+    for r0, c0, lab in blocks():
+        h, w = lab.shape
+        # cells whose centre pixel (i * step + step // 2) lies in this block's rows / columns
+        i0, i1 = max(0, -(-(r0 - step // 2) // step)), min(gh, (r0 + h - 1 - step // 2) // step + 1)
+        j0, j1 = max(0, -(-(c0 - step // 2) // step)), min(gw, (c0 + w - 1 - step // 2) // step + 1)
+        if i1 > i0 and j1 > j0:
+            out[i0:i1, j0:j1] = lab[i0 * step + step // 2 - r0: (i1 - 1) * step + step // 2 - r0 + 1: step,
+                                    j0 * step + step // 2 - c0: (j1 - 1) * step + step // 2 - c0 + 1: step]
+    return out

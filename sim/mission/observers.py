@@ -73,7 +73,7 @@ class MissionFigures(MissionObserver):
         title = title_of(result)
         trajectory, map_png, map_npz = (folder / name for name in (self.TRAJECTORY, self.MAP, self.MAP_THUMBNAILS))
         plot_trajectory(trajectory, positions, caps, gsd, size_m, title)
-        truth = fmap.ground_truth(field.labels)
+        truth = fmap.truth_of(field)
 
         def thumbnails(size: int) -> tuple[np.ndarray, np.ndarray]:
             return fmap.display_thumbnail(size, size)[0], label_thumbnail(truth, size, size)[0]

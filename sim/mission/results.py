@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from perception.field_map import FieldMap
-from perception.metrics import SegmentationScores, scores_from_confusion
+from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
 from perception.regions import map_scores_in
 from sim.core.classes import CLASS_NAMES
 from sim.core.field import Field
@@ -35,7 +35,8 @@ def score_map(field_map: FieldMap, field: Field, eval_region_m: tuple[float, flo
     region = None
     if eval_region_m is not None:
         region = {"region_m": list(eval_region_m), **_scores_dict(map_scores_in(field_map, field, Rect(*eval_region_m)))}
-    confusion = field_map.confusion_ if field_map.confusion_ is not None else field_map.confusion(field.labels)
+    confusion = field_map.confusion_ if field_map.confusion_ is not None else \
+        confusion_matrix(field_map.truth_of(field), field_map.labels)
     return {**_scores_dict(scores_from_confusion(confusion)), "objective": objective_score(confusion, objective),
             "observed_fraction": field_map.observed_fraction(), "region": region}
 
