@@ -3,8 +3,8 @@
 
 Per area: milliseconds per World.capture (median and mean, the render, its texture and the
 labels), texture loads and render-client reopens of the streamed ground, and the process's peak
-resident memory.  The tiles the stretch touches are painted first and not timed (a mission flies
-a cached field).  With full=True every pose of the field's lawnmower is captured (the peak
+resident memory.  The tiles the stretch touches are painted first, in another process, and not
+timed (a mission flies a cached field).  With full=True every pose of the field's lawnmower is captured (the peak
 memory of a whole-field survey's rendering and labels; segmentation and the map are not part
 of it).  ground="tiles" measures the whole-field textures of sim.world.ground instead (fields up
 to 4 ha, as plain Fields with whole memory-mapped arrays).
@@ -36,28 +36,37 @@ def _touched_tiles(field, camera, poses) -> set[tuple[int, int]]:
     return out
 
 
-def _one_area(spec: str, renderer: str, gsd_cm: float, n: int, full: bool, ground: str, cache_dir: str | None) -> dict:
+def _plan(spec: str, gsd_cm: float, n: int, full: bool, cache_dir: str | None):
+    """(field, camera, the poses captured): the whole lawnmower, or n consecutive poses from its middle."""
     from planner.coverage import coverage_plan
     from sim.core.camera import CameraModel
     from sim.world.field_io import resolve_farm_field
-    from sim.world.world import World
 
     camera = CameraModel()
     field = resolve_farm_field(spec, cache_dir=cache_dir)
-    alt = camera.altitude_for_gsd(gsd_cm / 100.0)
-    plan = coverage_plan(camera, field.data_mask, alt)
+    plan = coverage_plan(camera, field.data_mask, camera.altitude_for_gsd(gsd_cm / 100.0))
     if full or len(plan) <= n:
-        poses = plan
-    else:  # n consecutive poses from the middle of the plan: a stretch of the same length on every field
-        mid = len(plan) // 2 - n // 2
-        poses = plan[mid: mid + n]
+        return field, camera, plan, len(plan)
+    mid = len(plan) // 2 - n // 2  # a stretch of the same length on every field
+    return field, camera, plan[mid: mid + n], len(plan)
+
+
+def _paint(spec: str, gsd_cm: float, n: int, full: bool, cache_dir: str | None) -> float:
+    """Paint the tiles the captures will touch (every tile with full=True, in 2 processes); seconds."""
+    field, camera, poses, _ = _plan(spec, gsd_cm, n, full, cache_dir)
     t0 = time.perf_counter()
     if full:
         field.generate(workers=2)
     else:
         for i, j in sorted(_touched_tiles(field, camera, poses)):
             field.tiles.tile(i, j)
-    paint_s = time.perf_counter() - t0
+    return time.perf_counter() - t0
+
+
+def _one_area(spec: str, renderer: str, gsd_cm: float, n: int, full: bool, ground: str, cache_dir: str | None) -> dict:
+    from sim.world.world import World
+
+    field, camera, poses, plan_images = _plan(spec, gsd_cm, n, full, cache_dir)
     world_field = field if ground != "tiles" else field.to_field()
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     t0 = time.perf_counter()
@@ -73,7 +82,7 @@ def _one_area(spec: str, renderer: str, gsd_cm: float, n: int, full: bool, groun
         reopens = getattr(g, "reopens", None)
         rid = world.render_id
     ha = field.width_m * field.height_m / 1e4
-    return {"field": spec, "ha": round(ha, 3), "plan_images": len(plan), "captures": len(ms), "paint_s": round(paint_s, 2),
+    return {"field": spec, "ha": round(ha, 3), "plan_images": plan_images, "captures": len(ms),
             "world_s": round(world_s, 2), "capture_ms_median": float(np.median(ms)), "capture_ms_mean": float(np.mean(ms)),
             "capture_ms_first": ms[0], "texture_loads": loads, "reopens": reopens, "render_id": rid,
             "peak_rss_mb_before_world": rss_before, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
@@ -86,8 +95,14 @@ def capture_by_area(specs=AREAS, renderer: str = "tiny", gsd_cm: float = 3.0, n:
     ctx = multiprocessing.get_context("spawn")
     rows = []
     for spec in specs:
+        if full:  # every tile, in 2 painting processes of this one (a pool's process may not start them)
+            paint_s = _paint(spec, gsd_cm, n, full, cache_dir)
+        else:
+            with ctx.Pool(1) as pool:
+                paint_s = pool.apply(_paint, (spec, gsd_cm, n, full, cache_dir))
         with ctx.Pool(1) as pool:
             row = pool.apply(_one_area, (spec, renderer, gsd_cm, n, full, ground, cache_dir))
+        row["paint_s"] = round(paint_s, 2)
         rows.append(row)
         report(f"{row['field']} ({row['ha']:.2f} ha): {row['captures']} captures, {row['capture_ms_median']:.1f} ms median "
                f"({row['capture_ms_mean']:.1f} mean), {row['texture_loads']} texture loads, {row['reopens']} reopens, peak RSS "
