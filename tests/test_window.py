@@ -101,3 +101,12 @@ def test_centre_labels_from_tiles_equal_the_whole_raster(farm, whole, step) -> N
     np.testing.assert_array_equal(got, fmap.ground_truth(whole.labels))
     with pytest.raises(ValueError, match="step"):
         centre_labels(whole, 0)
+
+
+@pytest.mark.parametrize("step", [2, 3, 4, 8])
+def test_block_mean_rounds_as_opencv_area_resize(step):
+    from sim.core.window import block_mean
+
+    img = np.random.default_rng(step).integers(0, 256, (8 * step, 6 * step, 3), dtype=np.uint8)
+    want = cv2.resize(img, (6, 8), interpolation=cv2.INTER_AREA)
+    assert np.array_equal(block_mean(img, step), want)

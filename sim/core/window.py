@@ -9,7 +9,7 @@ The window is snapped outwards to whole blocks of k = gsd_m / field gsd field pi
 grid anchored at field pixel (0, 0) (the north-west corner), so that windows of the same
 resolution agree texel for texel where they overlap, and a window at 2**L field pixels is
 exactly the LOD level L of the tiles in sim.world.ground.  The image is the block mean
-(cv2.INTER_AREA), labels the block's centre pixel (field_map's ground-truth sampling).
+(as cv2.INTER_AREA rounds it, in numpy: sim.core imports nothing but numpy), labels the block's centre pixel (field_map's ground-truth sampling).
 Outside the field the image repeats the edge pixels (as the ground textures' padding does) and
 labels are IGNORE.
 """
@@ -19,7 +19,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from sim.core.classes import IGNORE
@@ -100,8 +99,9 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
     if (ra, rb, ca, cb) != (r0, r1, c0, c1):
         if r0 <= ra and rb <= r1 and c0 <= ca and cb <= c1:  # the window holds the field part it read: pad it
             pads = (ra - r0, r1 - rb, ca - c0, c1 - cb)
-            rgb = cv2.copyMakeBorder(np.ascontiguousarray(rgb), *pads, cv2.BORDER_REPLICATE)
-            lab = cv2.copyMakeBorder(np.ascontiguousarray(lab), *pads, cv2.BORDER_CONSTANT, value=IGNORE)
+            (top, bottom, left, right) = pads
+            rgb = np.pad(rgb, ((top, bottom), (left, right), (0, 0)), mode="edge")
+            lab = np.pad(lab, ((top, bottom), (left, right)), mode="constant", constant_values=IGNORE)
         else:  # no overlap on an axis: the nearest edge pixel, repeated
             rows = np.clip(np.arange(r0, r1), ra, rb - 1) - ra
             cols = np.clip(np.arange(c0, c1), ca, cb - 1) - ca
@@ -109,11 +109,23 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
             lab = np.full((r1 - r0, c1 - c0), IGNORE, np.uint8)
     oh, ow = (r1 - r0) // step, (c1 - c0) // step
     if step > 1:
-        rgb = cv2.resize(np.ascontiguousarray(rgb), (ow, oh), interpolation=cv2.INTER_AREA)
+        rgb = block_mean(rgb, step)
         lab = lab[step // 2::step, step // 2::step]
     win_rect = Rect(c0 * field_gsd_m, (h - r1) * field_gsd_m, c1 * field_gsd_m, (h - r0) * field_gsd_m)
     return RasterWindow(rgb=np.ascontiguousarray(rgb), labels=np.ascontiguousarray(lab), rect=win_rect,
                         gsd_m=step * field_gsd_m, r0=r0, c0=c0, step=step)
+
+
+def block_mean(rgb: np.ndarray, step: int) -> np.ndarray:
+    """The mean of every whole step x step block of an H x W x C uint8 image, rounded as
+    cv2.resize(INTER_AREA) rounds an integer downscale (2: half up; larger: to nearest even)."""
+    h, w = rgb.shape[0] // step, rgb.shape[1] // step
+    sums = rgb[:h * step, :w * step].reshape(h, step, w, step, -1).sum(axis=(1, 3), dtype=np.int64)
+    if step == 2:
+        out = (sums + 2) >> 2
+    else:
+        out = np.rint(sums.astype(np.float32) * np.float32(1.0 / (step * step)))
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def centre_labels(field, step: int) -> np.ndarray:
