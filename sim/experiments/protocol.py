@@ -345,6 +345,11 @@ def builtin_specs() -> dict[str, dict]:
         "default-h2": {"pairs": DEFAULT_PAIRS, "gsd_levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM},
         "default-h2-weed": {"pairs": DEFAULT_PAIRS, "gsd_levels_cm": [1.0, 1.5, 2.0], "lawnmower_gsd_cm": ALL_LAWNMOWERS_CM,
                             "objective": "weed", "seeds": [0]},
+        # a regime-map point flown (sim.experiments.regimes): a 1 ha farm field with 60 % of its
+        # footprints weed-free, scored on weed IoU, the rules fitted on another seed's 1 ha field
+        "farm-weed": {"pairs": [{"test": "synthetic:401:100x100:farm-w60", "init": "synthetic:901:100x100:farm-w60"}],
+                      "objective": "weed", "seeds": [0],
+                      "strategies": ["lawnmower", "adaptive-field", "adaptive-field-ucb", "adaptive-field-fit"]},
     }
 
 
