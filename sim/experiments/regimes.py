@@ -232,7 +232,7 @@ def plot(rows: list[RegimeRow], path: Path, vehicle: str = "quadrotor") -> None:
     columns = sorted({(r.camera, r.levels) for r in rows})
     areas = sorted({r.area_ha for r in rows})
     colours = dict(zip(areas, plt.cm.viridis([0.15 + 0.7 * i / max(1, len(areas) - 1) for i in range(len(areas))])))
-    fig, axes = plt.subplots(len(objectives), len(columns), figsize=(4.6 * len(columns), 3.8 * len(objectives)),
+    fig, axes = plt.subplots(len(objectives), len(columns), figsize=(max(8.0, 4.6 * len(columns)), 3.8 * len(objectives)),
                              dpi=110, squeeze=False, sharex=True)
     for i, objective in enumerate(objectives):
         for j, (camera, levels) in enumerate(columns):
@@ -253,8 +253,8 @@ def plot(rows: list[RegimeRow], path: Path, vehicle: str = "quadrotor") -> None:
             ax.grid(alpha=0.3)
             ax.tick_params(labelsize=7)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), fontsize=7, frameon=False)
-    fig.suptitle(f"Where adaptation pays: the oracle's best margin and the best rule's ({vehicle}); dotted: +0.02",
-                 fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.96))
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=7, frameon=False)
+    fig.suptitle(f"Where adaptation pays: the oracle's best margin and the best rule's\n"
+                 f"(region tiles, {vehicle}; dotted: +0.02; rules fitted on another seed's field)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.93))
     save_figure(fig, path, tight=False)
