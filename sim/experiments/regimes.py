@@ -209,7 +209,8 @@ def summary_markdown(rows: list[RegimeRow]) -> str:
              "| --- | --- | --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in RULES) + " | --- |"]
     for r in sorted(rows, key=lambda r: (r.objective, r.camera, r.levels, r.vehicle, r.weed_free, r.area_ha)):
         name, best = r.best_rule
-        share = f"{100 * best / r.oracle_margin:.0f} % ({name})" if r.oracle_margin > 0 else f"- ({name})"
+        share = f"{100 * best / r.oracle_margin:.0f} % ({name})" if r.oracle_margin > 0 and best > 0 else \
+            f"none above the curve (best {name})"
         lines.append(f"| {OBJECTIVE_NAMES[r.objective]} | {r.camera} | {r.levels} | {r.vehicle} | {100 * r.weed_free:.0f} % | "
                      f"{r.area_ha:g} | {r.regions} | {r.oracle_margin:+.3f} ({r.oracle_at_s:.0f}) | "
                      + " | ".join(f"{r.rules[n]['margin']:+.3f}" for n in RULES) + f" | {share} |")
