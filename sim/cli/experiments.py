@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from sim.core.signals import EXIT_SIGNAL_BASE, Interrupted, interrupts_raise
-from sim.experiments.protocol import builtin_specs, check_seeds, get_protocol, select, with_seeds
+from sim.experiments.protocol import builtin_specs, get_protocol, parse_seeds, select, with_seeds
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -61,11 +61,7 @@ def checked(args: argparse.Namespace):
     check_ray(args.workers, args.ray_address)
     protocol = get_protocol(args.protocol)
     if args.seeds:
-        try:
-            seeds = [int(s) for s in args.seeds.split(",")]
-        except ValueError:
-            raise ValueError(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
-        protocol = with_seeds(protocol, check_seeds(seeds, "--seeds"))
+        protocol = with_seeds(protocol, parse_seeds(args.seeds))
     runs = protocol.runs()
     only = {s.strip() for s in args.only.split(",") if s.strip()}
     specs = select(runs, only)

@@ -21,18 +21,14 @@ def main(argv: list[str] | None = None) -> int:
     if importlib.util.find_spec("stable_baselines3") is None:
         print("error: the learned baseline needs stable-baselines3: pip install '.[rl]'", file=sys.stderr)
         return 2
-    from sim.experiments.protocol import check_seeds, get_protocol, with_seeds
+    from sim.experiments.protocol import get_protocol, parse_seeds, with_seeds
 
     try:
         if not args.model.is_file() or not args.model.with_suffix(".json").is_file():
             raise ValueError(f"--model {args.model}: expected a model.zip with its model.json beside it")
         protocol = get_protocol(args.protocol)
         if args.seeds:
-            try:
-                seeds = [int(s) for s in args.seeds.split(",")]
-            except ValueError:
-                raise ValueError(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
-            protocol = with_seeds(protocol, check_seeds(seeds, "--seeds"))
+            protocol = with_seeds(protocol, parse_seeds(args.seeds))
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

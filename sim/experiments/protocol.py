@@ -187,6 +187,15 @@ def check_seeds(seeds: Any, what: str) -> tuple[int, ...]:
     return tuple(seeds)
 
 
+def parse_seeds(text: str, option: str = "--seeds") -> tuple[int, ...]:
+    """Comma-separated seeds from the command line, checked as a protocol's are."""
+    try:
+        seeds = [int(s) for s in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option}: expected comma-separated integers, got {text!r}") from None
+    return check_seeds(seeds, option)
+
+
 def _setting_value(name: str, value: Any) -> Any:
     """A setting's value as JSON/TOML gives it (lists for tuples)."""
     if isinstance(value, list) and name in ("gsd_levels_cm", "eval_region_m"):
