@@ -44,7 +44,12 @@ class MissionObserver:
 
 
 def title_of(result: MissionResult) -> str:
-    return (f"{result.config.strategy} on {result.field.name}: mIoU {result.scores['miou']:.3f}, "
+    """The figures' title: strategy, field, field mIoU (and the objective's score where it is another), time."""
+    from sim.core.objective import OBJECTIVE_NAMES
+
+    objective = result.config.objective
+    score = "" if objective == "miou" else f", {OBJECTIVE_NAMES[objective]} {result.scores['objective']:.3f}"
+    return (f"{result.config.strategy} on {result.field.name}: mIoU {result.scores['miou']:.3f}{score}, "
             f"{result.flight.time_s:.0f} s")
 
 
