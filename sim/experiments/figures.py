@@ -76,7 +76,8 @@ def fig_miou_time(rows: list[RunRow], path: Path) -> None:
             _plot_curve(axes[i][-1], averaged.get((vehicle, point), []), f"averaged over {len(fields)} fields ({where})",
                         objective)
     names = sorted({OBJECTIVE_NAMES[r.objective] for r in rows if r.completed}) or [OBJECTIVE_NAMES["miou"]]
-    fig.suptitle(f"{' / '.join(names).capitalize()} against mission time\n(means over seeds, error bars: standard "
+    title = " / ".join(names)
+    fig.suptitle(f"{title[:1].upper() + title[1:]} against mission time\n(means over seeds, error bars: standard "
                  "deviation)", fontsize=10)
     save_figure(fig, path)
 
