@@ -7,6 +7,7 @@ import pytest
 
 from sim.experiments import runner
 from sim.cli.experiments import main
+from sim.core.resources import reference_fields_dir
 from sim.experiments.protocol import builtin_protocols, get_protocol, load_protocol, protocol_from_dict
 from sim.experiments.summary import Point, curve_at, margin
 
@@ -49,6 +50,8 @@ def test_bad_protocols_name_the_key(bad, message):
         protocol_from_dict(bad, "test.json")
 
 
+@pytest.mark.skipif(not (reference_fields_dir() / "weedmap-003" / "field.json").is_file(),
+                    reason="WeedMap reference fields not present")
 def test_builtin_protocols():
     protos = builtin_protocols()
     weedmap = protos["weedmap"]
@@ -62,6 +65,9 @@ def test_builtin_protocols():
     assert {r.config.vehicle for r in vehicles.runs()} == {"m210", "paper-kinematics"}
     assert {r.config.objective for r in protos["weedmap-weed"].runs()} == {"weed"}
     assert {r.config.camera for r in protos["weedmap-rededge"].runs()} == {"rededge-m"}
+
+
+def test_unknown_protocol_names_the_built_ins():
     with pytest.raises(ValueError, match="neither a built-in protocol"):
         get_protocol("nonsense")
 
