@@ -1,6 +1,7 @@
 # Two commands do everything on a fresh machine:
 #   make run    set up what is missing, then fly the adaptive mission on the embedded default field
-#               (the field-gain rule from a 2 cm/px survey: the README's experiment says why)
+#               (the field-gain rule from a 2 cm/px survey, scored on weed IoU: the README's
+#               experiment says why)
 #   make test   set up what is missing, then run the test suite
 # Set-up: Mesa's EGL libraries (apt, when missing and apt-get is available), a virtual
 # environment in .venv, the CPU build of PyTorch and this package in editable mode.
@@ -13,6 +14,8 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 RUN_OUT ?= runs/default
 # the survey at 2 cm/px (sim.mission.offline_init ships its initialisation for these levels)
 RUN_LEVELS ?= 1,1.5,2
+# what the default mission maximises (miou, interest or weed)
+RUN_OBJECTIVE ?= weed
 # generated fields, textures and initialisations stay in the checkout (git-ignored)
 export UAVSIM_CACHE ?= $(CURDIR)/cache
 
@@ -37,7 +40,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(PY) -m sim.run --strategy adaptive-field --gsd-levels $(RUN_LEVELS) --out $(RUN_OUT) --video $(RUN_OUT)/mission.mp4
+	$(PY) -m sim.run --strategy adaptive-field --gsd-levels $(RUN_LEVELS) --objective $(RUN_OBJECTIVE) --out $(RUN_OUT) --video $(RUN_OUT)/mission.mp4
 
 test: setup
 	$(PY) -m pytest

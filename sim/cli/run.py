@@ -213,8 +213,11 @@ def _fly(mission, args, state: RunState) -> int:
     if args.out is not None:
         print(f"wrote {OutputSet(args.out).results_path}", file=sys.stderr)
     t = summary.time_s
+    from sim.core.objective import OBJECTIVE_NAMES
+
+    objective = "" if summary.objective == "miou" else f", {OBJECTIVE_NAMES[summary.objective]} {summary.score:.3f}"
     print(f"{summary.strategy} on {summary.field}: mIoU {summary.miou:.3f} "
-          f"(crop/weed {summary.miou_interest:.3f}), mission {t.total:.1f} s "
+          f"(crop/weed {summary.miou_interest:.3f}{objective}), mission {t.total:.1f} s "
           f"(flight {t.flight:.1f}, segmentation {t.segmentation:.1f}, planning {t.planning:.1f}), "
           f"{summary.images} images, wall {summary.wall_s:.1f} s; status {summary.status}")
     return 0 if result.status == "completed" else EXIT_DIVERGED
