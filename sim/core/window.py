@@ -107,7 +107,6 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
             cols = np.clip(np.arange(c0, c1), ca, cb - 1) - ca
             rgb = rgb[rows][:, cols]
             lab = np.full((r1 - r0, c1 - c0), IGNORE, np.uint8)
-    oh, ow = (r1 - r0) // step, (c1 - c0) // step
     if step > 1:
         rgb = block_mean(rgb, step)
         lab = lab[step // 2::step, step // 2::step]
