@@ -267,8 +267,10 @@ class Segmenter:
         return self._cores[self.precision]
 
     def _settle_precision(self, x: torch.Tensor) -> None:
-        """Settle precision "auto" on this input (N x H x W x 3 uint8 on the device): the cached
-        choice for this machine, else measured (the winner's graph is kept)."""
+        """Settle precision "auto" at this input's shape (N x H x W x 3 uint8 on the device): the
+        cached choice for this machine, else measured (the winner's graph is kept). The labels are
+        compared on field-like images of that shape, not on the input itself: the first input is
+        often the warm-up's black image, on which every precision agrees."""
         if self.precision_choice is not None:
             return
         shape = tuple(int(s) for s in x.shape[:3])
@@ -280,10 +282,12 @@ class Segmenter:
         if choice is not None:
             self._apply(choice)
             return
+        sample = torch.from_numpy(np.stack([_precision.field_like_image(shape[1], shape[2], seed=i)
+                                            for i in range(shape[0])])).to(self.device)
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
-            m = _precision.measure(lambda p: self._trace(p, x), lambda p, graph: self._finish(graph, x),
-                                   lambda graph: graph(x)[0].cpu().numpy(), self._candidates, self._timer,
-                                   probe=self._prober(x))
+            m = _precision.measure(lambda p: self._trace(p, sample), lambda p, graph: self._finish(graph, sample),
+                                   lambda graph: graph(sample)[0].cpu().numpy(), self._candidates, self._timer,
+                                   probe=self._prober(sample))
         best, reason = _precision.choose(m.timings_ms, m.agreement, m.rejected)
         choice = _precision.Choice(best, reason, "measured", {p: round(t, 2) for p, t in m.timings_ms.items()},
                                    {p: round(a, 5) for p, a in m.agreement.items()}, round(m.measure_s, 3),
@@ -354,8 +358,7 @@ class Segmenter:
     def logits(self, images: np.ndarray) -> torch.Tensor:
         """N x H x W x 3 uint8 (one size) -> N x C x H x W float32 logits (eager, for calibration)."""
         h, w = images.shape[1:3]
-        if self.precision_choice is None:
-            self._settle_precision(torch.from_numpy(np.ascontiguousarray(images)).to(self.device))
+        self._settle_precision(torch.from_numpy(np.ascontiguousarray(images)).to(self.device))
         x = normalise_batch(images, self.normalisation["mean"], self.normalisation["std"]).to(self.device)
         pad_h, pad_w = pad_amounts(h, w)
         if pad_h or pad_w:
