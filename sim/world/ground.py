@@ -66,6 +66,17 @@ f 1/1/1 3/3/1 4/4/1
 """
 
 
+def write_quad_mesh(path: Path, w_m: float, h_m: float, uv: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)) -> Path:
+    """A quad mesh of w_m x h_m metres (south-west corner at the origin) showing the texture's
+    uv rectangle (u0, v0, u1, v1), written atomically unless the file already holds it."""
+    u0, v0, u1, v1 = uv
+    text = _QUAD_OBJ.format(w=w_m, h=h_m, u0=u0, v0=v0, u1=u1, v1=v1)
+    if not path.exists() or path.read_text() != text:
+        with atomic_path(path) as tmp:
+            tmp.write_text(text)
+    return path
+
+
 @dataclass(frozen=True)
 class TileSpec:
     """One ground tile: index (row, col) in the tile grid and its field pixel bounds [r0, r1) x [c0, c1)."""
@@ -326,13 +337,8 @@ class TextureCache:
         texture) between all bodies loaded from the same mesh file.
         """
         w_m, h_m = tile.width_px * self.field.gsd_m, tile.height_px * self.field.gsd_m
-        u0, v0, u1, v1 = texture_layout(tile).uv_rect()
-        text = _QUAD_OBJ.format(w=w_m, h=h_m, u0=u0, v0=v0, u1=u1, v1=v1)
         path = self.dir / f"t{self.max_tile_px}_r{tile.row}_c{tile.col}_g{self.field.gsd_m!r}.obj"
-        if not path.exists() or path.read_text() != text:
-            with atomic_path(path) as tmp:
-                tmp.write_text(text)
-        return path
+        return write_quad_mesh(path, w_m, h_m, texture_layout(tile).uv_rect())
 
     def path(self, tile: TileSpec, level: int) -> Path:
         """File of `tile` at `level`, built from the full-resolution field on first use."""

@@ -35,10 +35,18 @@ import numpy as np
 import pybullet as p
 
 from sim.core.geometry import Rect
-from sim.core.io import atomic_path
 from sim.core.io import cache_dir as core_cache_dir
 from sim.core.window import snap_window
-from sim.world.ground import MAX_TILE_PX, TextureVariant, lod_level, make_nearest_texture, max_level, nearest_variant
+from sim.world.ground import (
+    COLLISION_THICKNESS_M,
+    MAX_TILE_PX,
+    TextureVariant,
+    lod_level,
+    make_nearest_texture,
+    max_level,
+    nearest_variant,
+    write_quad_mesh,
+)
 from sim.world.render import load_renderer
 from sim.world.tiles import THUMB_FACTOR
 
@@ -47,19 +55,18 @@ MARGIN_TEXELS = 4  # texels of margin around the footprint's bounding box (EGL b
 TEXTURE_BUDGET_MB = 64.0  # raw texture bytes a render client may hold before it is reopened
 _HIDDEN_Z = -1.0e6  # where unused quads wait (beyond every far plane)
 
-_QUAD_OBJ = """# streamed ground quad in metres (south-west corner at the origin), the whole texture on it
-v 0 0 0
-v {w!r} 0 0
-v {w!r} {h!r} 0
-v 0 {h!r} 0
-vt 0 0
-vt 1 0
-vt 1 1
-vt 0 1
-vn 0 0 1
-f 1/1/1 2/2/1 3/3/1
-f 1/1/1 3/3/1 4/4/1
-"""
+
+def load_texture(client: int, rgb: np.ndarray, path: Path) -> int:
+    """Load an RGB image into `client` as a texture through a BMP file at `path` (deleted after)."""
+    if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write the ground texture {path}")
+    try:
+        tex = p.loadTexture(str(path), physicsClientId=client)
+    finally:
+        path.unlink(missing_ok=True)
+    if tex < 0:
+        raise RuntimeError(f"PyBullet could not load the ground texture {path}")
+    return tex
 
 
 @dataclass(frozen=True)
@@ -219,16 +226,7 @@ class StreamedGround:
 
     def _load(self, rgb: np.ndarray) -> int:
         # a new name each time: TinyRenderer answers a path it has loaded with the old texture
-        path = self._tmp / f"w{os.getpid()}_{next(self._names)}.bmp"
-        if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
-            raise OSError(f"could not write the ground texture {path}")
-        try:
-            tex = p.loadTexture(str(path), physicsClientId=self.client)
-        finally:
-            path.unlink(missing_ok=True)
-        if tex < 0:
-            raise RuntimeError(f"PyBullet could not load the ground texture {path}")
-        return tex
+        return load_texture(self.client, rgb, self._tmp / f"w{os.getpid()}_{next(self._names)}.bmp")
 
     def _body(self, key: WindowKey) -> int:
         """The quad of this window's size (one per size: a mesh file each, see sim.world.ground)."""
@@ -236,12 +234,7 @@ class StreamedGround:
         size = (key.c1 - key.c0, key.r1 - key.r0, g)
         body = self._bodies.get(size)
         if body is None:
-            w_m, h_m = size[0] * g, size[1] * g
-            path = self._mesh_dir / f"quad_{size[0]}x{size[1]}_g{g!r}.obj"
-            text = _QUAD_OBJ.format(w=w_m, h=h_m)
-            if not path.exists() or path.read_text() != text:
-                with atomic_path(path) as tmp:
-                    tmp.write_text(text)
+            path = write_quad_mesh(self._mesh_dir / f"quad_{size[0]}x{size[1]}_g{g!r}.obj", size[0] * g, size[1] * g)
             vis = p.createVisualShape(p.GEOM_MESH, fileName=str(path), rgbaColor=[1, 1, 1, 1], physicsClientId=self.client)
             if vis < 0:
                 raise RuntimeError(f"PyBullet could not create the ground quad {path}")
@@ -260,7 +253,6 @@ def texel_count(camera_px: tuple[int, int], camera_gsd_m: float, field_gsd_m: fl
 
 
 OVERVIEW_PX = 2048  # longest side of the overview texture of the flight client's ground
-COLLISION_THICKNESS_M = 0.1
 
 
 def overview_image(field, max_px: int = OVERVIEW_PX) -> np.ndarray:
@@ -284,11 +276,7 @@ def add_overview_ground(client: int, field, cache_dir: Path | None = None) -> in
     w_m, h_m = field.width_m, field.height_m
     folder = core_cache_dir(cache_dir) / "ground-stream"
     folder.mkdir(parents=True, exist_ok=True)
-    mesh = folder / f"overview_{w_m!r}x{h_m!r}.obj"
-    text = _QUAD_OBJ.format(w=w_m, h=h_m)
-    if not mesh.exists() or mesh.read_text() != text:
-        with atomic_path(mesh) as tmp:
-            tmp.write_text(text)
+    mesh = write_quad_mesh(folder / f"overview_{w_m!r}x{h_m!r}.obj", w_m, h_m)
     half_t = 0.5 * COLLISION_THICKNESS_M
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.5 * w_m, 0.5 * h_m, half_t],
                                  collisionFramePosition=[0.5 * w_m, 0.5 * h_m, -half_t], physicsClientId=client)
@@ -297,11 +285,6 @@ def add_overview_ground(client: int, field, cache_dir: Path | None = None) -> in
         raise RuntimeError(f"PyBullet could not create the overview ground of {field.name}")
     body = p.createMultiBody(0.0, col, vis, [0.0, 0.0, 0.0], physicsClientId=client)
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        path = Path(tmp) / "overview.bmp"
-        if not cv2.imwrite(str(path), cv2.cvtColor(overview_image(field), cv2.COLOR_RGB2BGR)):
-            raise OSError(f"could not write the overview texture {path}")
-        tex = p.loadTexture(str(path), physicsClientId=client)
-    if tex < 0:
-        raise RuntimeError(f"PyBullet could not load the overview texture of {field.name}")
+        tex = load_texture(client, overview_image(field), Path(tmp) / "overview.bmp")
     p.changeVisualShape(body, -1, textureUniqueId=tex, physicsClientId=client)
     return body
