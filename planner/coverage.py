@@ -163,14 +163,16 @@ def coverage_plan(camera: CameraModel, data: DataMask, altitude_m: float, margin
     if not math.isfinite(direction_deg):
         raise ValueError(f"coverage direction_deg must be finite, got {direction_deg!r}")
     angle = math.radians(direction_deg)
-    extent = sweep_extent(data, direction_deg)
-    if extent is None:
-        return []
-    # the extent in sweep-frame coordinates about the world origin (direction 0: data.bounds itself)
+    # the data's extent in sweep-frame coordinates about the world origin (direction 0: data.bounds itself)
     if angle == 0.0:
         box = data.bounds
+        if box is None:
+            return []
         u0, u1, v0, v1 = box.x0, box.x1, box.y0, box.y1
     else:
+        extent = sweep_extent(data, direction_deg)
+        if extent is None:
+            return []
         c, s = math.cos(angle), math.sin(angle)
         mu, mv = extent.cx * c + extent.cy * s, -extent.cx * s + extent.cy * c
         u0, u1 = mu - 0.5 * extent.width, mu + 0.5 * extent.width
