@@ -117,6 +117,18 @@ def normalise_batch(images: np.ndarray, mean: Sequence[float], std: Sequence[flo
     return ((x - m) / s).contiguous(memory_format=torch.channels_last)
 
 
+def network_input(images: np.ndarray, mean: Sequence[float], std: Sequence[float]) -> torch.Tensor:
+    """N x H x W x 3 uint8 -> the network's eager input: normalised (normalise_batch) and padded to
+    a multiple of 8 (reflect, or replicate for images smaller than the padding), channels_last."""
+    h, w = int(images.shape[1]), int(images.shape[2])
+    x = normalise_batch(images, mean, std)
+    pad_h, pad_w = pad_amounts(h, w)
+    if pad_h or pad_w:
+        mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
+        x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
+    return x
+
+
 class _Core(nn.Module):
     """Encoder + decoder on an input already padded to a multiple of 8."""
 
@@ -359,11 +371,7 @@ class Segmenter:
         """N x H x W x 3 uint8 (one size) -> N x C x H x W float32 logits (eager, for calibration)."""
         h, w = images.shape[1:3]
         self._settle_precision(torch.from_numpy(np.ascontiguousarray(images)).to(self.device))
-        x = normalise_batch(images, self.normalisation["mean"], self.normalisation["std"]).to(self.device)
-        pad_h, pad_w = pad_amounts(h, w)
-        if pad_h or pad_w:
-            mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
-            x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
+        x = network_input(images, self.normalisation["mean"], self.normalisation["std"]).to(self.device)
         with torch.inference_mode():
             out = self._core(x.to(self._dtype))
         return out[:, :, :h, :w].float().cpu()

@@ -18,11 +18,10 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from perception.erfnet import ERFNet, pad_amounts
-from perception.inference import _Core, normalise_batch
+from perception.erfnet import ERFNet
+from perception.inference import _Core, network_input
 from perception.weights import validate_normalisation
 
 BACKEND = "x86"
@@ -46,13 +45,7 @@ def core_input(images: np.ndarray, normalisation: dict) -> torch.Tensor:
     perception.inference.Segmenter does it (reflect, or replicate for tiny images)."""
     if images.ndim != 4 or images.shape[3] != 3 or images.dtype != np.uint8:
         raise ValueError(f"images: expected N x H x W x 3 uint8, got shape {images.shape} dtype {images.dtype}")
-    h, w = int(images.shape[1]), int(images.shape[2])
-    x = normalise_batch(images, normalisation["mean"], normalisation["std"])
-    pad_h, pad_w = pad_amounts(h, w)
-    if pad_h or pad_w:
-        mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
-        x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
-    return x.contiguous(memory_format=torch.channels_last)
+    return network_input(images, normalisation["mean"], normalisation["std"])
 
 
 def quantise_core(net: ERFNet, calibration: Iterable[torch.Tensor], keep_float: Sequence[str] = (),

@@ -38,10 +38,11 @@ def lattice(config: MissionConfig):
 
     field = resolve_field(config.field_spec, cache_dir=config.cache_dir)
     points = []
+    direction = config.sweep_direction_deg(field)
     for k in reversed(range(len(config.levels))):
         h = config.levels.altitudes_m[k]
         points += [(k, p) for p in coverage_plan(config.camera_model, field.data_mask, h, margin_m=CAPTURE_TOLERANCE_M,
-                                                 direction_deg=config.sweep_direction_deg(field))]
+                                                 direction_deg=direction)]
     return points
 
 
