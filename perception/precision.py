@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.core.io import cache_dir, content_key, read_json_object, write_json_atomic
+from sim.core.machine import cpu_flags, cpu_model, read_cpuinfo
 
 PRECISION_ENV = "UAVSIM_PRECISION"
 """Environment variable that sets the precision where no explicit (non-auto) one is given."""
@@ -54,8 +55,6 @@ at the real shape) or in its first (tracing) run is dropped without building its
 bf16 is 4x slower, native bf16 faster, so 2 separates them and keeps an emulating CPU's
 measurement short."""
 TIMED_RUNS = 3
-CPU_FLAGS = ("amx_bf16", "avx512_bf16", "avx512_vnni", "avx512f", "avx2")
-"""The /proc/cpuinfo flags that decide how fast bf16 and fp32 convolutions are."""
 CACHE_FOLDER = "precision"
 CACHE_VERSION = 1
 
@@ -76,38 +75,6 @@ class Choice:
 
 
 # ---------------------------------------------------------------------------------- machine
-
-
-def read_cpuinfo(path: str | Path = "/proc/cpuinfo") -> dict[str, str]:
-    """The first processor's fields of /proc/cpuinfo ({} where unreadable, e.g. not Linux)."""
-    info: dict[str, str] = {}
-    try:
-        text = Path(path).read_text(errors="replace")
-    except OSError:
-        return info
-    for line in text.splitlines():
-        if not line.strip():
-            if info:
-                break
-            continue
-        key, sep, value = line.partition(":")
-        if sep:
-            info.setdefault(key.strip(), value.strip())
-    return info
-
-
-def cpu_model(info: dict[str, str] | None = None) -> str:
-    info = read_cpuinfo() if info is None else info
-    import platform
-
-    return info.get("model name") or platform.processor() or platform.machine() or "unknown"
-
-
-def cpu_flags(info: dict[str, str] | None = None) -> list[str]:
-    """Those of CPU_FLAGS this CPU has, in CPU_FLAGS order."""
-    info = read_cpuinfo() if info is None else info
-    have = set(info.get("flags", "").split())
-    return [f for f in CPU_FLAGS if f in have]
 
 
 def weights_digest(weights_path: Path | None, state: dict | None) -> str:

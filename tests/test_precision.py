@@ -11,6 +11,7 @@ import torch
 from perception import precision as P
 from perception.erfnet import ERFNet
 from perception.inference import DeviceUnavailable, Segmenter, resolve_device
+from sim.core import machine
 
 CPUINFO = """processor\t: 0
 vendor_id\t: GenuineIntel
@@ -70,10 +71,11 @@ def test_preselect_order_explicit_then_env_then_only_candidate():
 def test_cpuinfo_model_and_flags(tmp_path):
     path = tmp_path / "cpuinfo"
     path.write_text(CPUINFO)
-    info = P.read_cpuinfo(path)
-    assert P.cpu_model(info) == "Intel(R) Xeon(R) CPU @ 2.00GHz"  # the first processor's
-    assert P.cpu_flags(info) == ["avx512_vnni", "avx512f", "avx2"]
-    assert P.read_cpuinfo(tmp_path / "absent") == {}
+    info = machine.read_cpuinfo(path)
+    assert machine.cpu_model(info) == "Intel(R) Xeon(R) CPU @ 2.00GHz"  # the first processor's
+    assert machine.cpu_flags(info) == ["avx512_vnni", "avx512f", "avx2"]
+    assert machine.read_cpuinfo(tmp_path / "absent") == {}
+    assert machine.cpu_description(info).startswith("Intel(R) Xeon(R) CPU @ 2.00GHz (avx512_vnni, avx512f, avx2), ")
 
 
 def test_measure_drops_a_candidate_slow_at_its_first_run_and_respects_the_budget():

@@ -12,7 +12,6 @@ to 4 ha, as plain Fields with whole memory-mapped arrays).
 from __future__ import annotations
 
 import multiprocessing
-import platform
 import resource
 import time
 
@@ -92,6 +91,8 @@ def capture_by_area(specs=AREAS, renderer: str = "tiny", gsd_cm: float = 3.0, n:
                     ground: str = "auto", cache_dir: str | None = None, report=print) -> dict:
     """One row per field spec (see the module notes), each measured in a fresh spawned process,
     and the ratio of each median capture time to the smallest field's."""
+    from sim.core.machine import cpu_description
+
     ctx = multiprocessing.get_context("spawn")
     rows = []
     for spec in specs:
@@ -111,4 +112,4 @@ def capture_by_area(specs=AREAS, renderer: str = "tiny", gsd_cm: float = 3.0, n:
     for row in rows:
         row["ratio_to_smallest"] = row["capture_ms_median"] / base
     return {"rows": rows, "renderer": renderer, "gsd_cm": gsd_cm, "ground": ground, "full": full,
-            "cpu": platform.processor() or platform.machine(), "max_ratio": max(r["ratio_to_smallest"] for r in rows)}
+            "cpu": cpu_description(), "max_ratio": max(r["ratio_to_smallest"] for r in rows)}

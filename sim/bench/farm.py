@@ -13,7 +13,6 @@ is given the tiles go to a temporary folder that is deleted afterwards (a 9 ha f
 from __future__ import annotations
 
 import os
-import platform
 import resource
 import time
 
@@ -30,9 +29,10 @@ def _cpu_s() -> float:
 
 
 def bench_farm(spec: str, workers: int, cache_dir: str) -> dict:
+    from sim.core.machine import cpu_description
     from sim.world.field_io import resolve_farm_field
 
-    out: dict[str, object] = {"field": spec, "workers": workers, "cpu": platform.processor() or platform.machine(),
+    out: dict[str, object] = {"field": spec, "workers": workers, "cpu": cpu_description(),
                               "cpu_count": os.cpu_count()}
     t0 = time.perf_counter()
     field = resolve_farm_field(spec, cache_dir=cache_dir)

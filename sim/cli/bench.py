@@ -1,6 +1,6 @@
 """`python -m sim bench`: run the stage benchmarks in order; the last line printed is one JSON object.
 
-The machine comes first: cpu_model, cpu_flags (those of perception.precision.CPU_FLAGS it has)
+The machine comes first: cpu_model, cpu_flags (those of sim.core.machine.CPU_FLAGS it has)
 and threads (the CPUs this process may use); a speed figure is worth little without them.
 The process's peak resident memory is added at the end (the default field, its PyBullet ground,
 the flight and the network all live in this one process, as in a mission).
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"--skip: unknown stage(s) {sorted(unknown)}; expected some of {', '.join(STAGES)}")
 
-    from perception.precision import cpu_flags, cpu_model, read_cpuinfo
+    from sim.core.machine import cpu_flags, cpu_model, read_cpuinfo
     from sim.core.threads import available_cpus
 
     info = read_cpuinfo()

@@ -13,8 +13,6 @@ with the weights' per-GSD-bin offsets (python -m perception.training.calibrate -
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import re
 import sys
 import time
@@ -29,16 +27,6 @@ def _gsds(text: str) -> list[float]:
     if len(values) < 2 or values[0] <= 0:
         raise argparse.ArgumentTypeError(f"--gsds: at least two GSDs > 0 cm/px, got {text!r}")
     return [v / 100.0 for v in values]
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()}, {os.cpu_count()} cores"
-    except OSError:
-        pass
-    return f"{platform.processor() or 'unknown CPU'}, {os.cpu_count()} cores"
 
 
 def _examples(name, shots, preds, per_position, coarse_g, fine_g):
@@ -117,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     from perception.weights import load_metadata, weights_bands, weights_for_bands
     from sim.core.camera import CameraModel
     from sim.core.io import atomic_path, write_json_atomic
+    from sim.core.machine import cpu_description
     from sim.world.field_io import check_field_spec, resolve_field, resolve_field_ref
     from sim.world.world import World
 
@@ -138,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     camera = CameraModel()
     results: dict = {}
     meta: dict = {"gsds_cm": [g * 100 for g in args.gsds], "positions": args.positions, "seed": args.seed,
-                  "min_labelled": args.min_labelled, "cpu": _cpu(), "fields": {}}
+                  "min_labelled": args.min_labelled, "cpu": cpu_description(), "fields": {}}
     t_all = time.perf_counter()
     for spec, given in zip(specs, args.fields):
         t0 = time.perf_counter()

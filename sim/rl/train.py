@@ -12,7 +12,6 @@ time, CPU) are written at the end.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import time
 from dataclasses import asdict, dataclass, field
@@ -85,7 +84,7 @@ def train(spec: TrainingSpec, out: Path, log=print) -> Path:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback
 
-    from perception.precision import cpu_model
+    from sim.core.machine import cpu_description
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     out.mkdir(parents=True, exist_ok=True)
@@ -110,7 +109,7 @@ def train(spec: TrainingSpec, out: Path, log=print) -> Path:
     model.save(out / "model.zip")
     meta = {"spec": asdict(spec), "time_price_per_s": price, "timesteps": int(model.num_timesteps),
             "train_wall_s": round(time.perf_counter() - t1, 1), "train_cpu_s": round(time.process_time() - cpu1, 1),
-            "cache_wall_s": round(cache_s, 1), "machine": f"{platform.machine()} {cpu_model()}, {os.cpu_count()} cores",
+            "cache_wall_s": round(cache_s, 1), "machine": f"{platform.machine()} {cpu_description()}",
             "reward_scale": REWARD_SCALE, "observation": list(KEEP)}
     (out / "model.json").write_text(json.dumps(meta, indent=1))
     venv.close()
