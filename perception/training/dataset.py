@@ -406,6 +406,17 @@ def load_pair(data_dir: str | Path, record: dict) -> tuple[np.ndarray, np.ndarra
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), labels
 
 
+def parse_gsd_range_cm(text: str) -> tuple[float, float]:
+    """'LO,HI' in cm/px -> (lo, hi) in m/px, for argparse."""
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI in cm/px (e.g. 1,3.5), got {text!r}") from None
+    if not (0 < lo <= hi):
+        raise argparse.ArgumentTypeError(f"expected 0 < LO <= HI, got {text!r}")
+    return lo / 100.0, hi / 100.0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m perception.training.dataset", description="Render ERFNet training / validation pairs.")
     p.add_argument("--out", required=True, type=Path, help="output folder")
@@ -418,6 +429,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     p.add_argument("--time-budget-min", type=float, default=None)
+    p.add_argument("--gsd-range", type=parse_gsd_range_cm, default=None, metavar="LO,HI",
+                   help="training GSD range in cm/px (default 0.8,3.5; WeedMap's source is 1 cm/px, so a "
+                        "range starting at 1 never magnifies it)")
     args = p.parse_args(argv)
     if args.split.startswith("weedmap-"):
         sources = weedmap_sources(args.split.split("-", 1)[1])
@@ -428,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
         sources,
         args.per_field,
         gsds=VAL_GSDS_M if args.split in ("val", "calib", "weedmap-val") else None,
+        gsd_range=GSD_RANGE_M if args.gsd_range is None else args.gsd_range,
         seed=args.seed,
         renderer=args.renderer,
         time_budget_s=None if args.time_budget_min is None else 60.0 * args.time_budget_min,

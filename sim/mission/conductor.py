@@ -31,6 +31,7 @@ from perception.fusion import BayesFusion
 from perception.inference import DeviceUnavailable, Segmenter
 from perception.metrics import evaluate
 from perception.regions import observe_region, region_summary
+from perception.validation_curve import levels_that_do_not_pay
 from perception.weights import load_metadata, weights_bands, weights_for_bands
 from planner.coverage import coverage_plan
 from planner.decision import Decision
@@ -266,6 +267,10 @@ class Mission:
                                       forced_by="--precision", device=cfg.device, cache_dir=cfg.cache_dir)
             except DeviceUnavailable as exc:
                 raise ConfigError("device", str(exc)) from None
+        if cfg.adaptive:
+            for check in levels_that_do_not_pay(segmenter.metadata, cfg.levels.gsd_cm):
+                self.log(f"warning: the network's validation curve does not rise at {check.describe()}; "
+                         "a descent to that level is not expected to pay")
         self.stage = "during the offline initialisation"
         initialisation = fusion = None
         with startup("start-up: initialisation"):
