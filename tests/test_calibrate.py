@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from perception.erfnet import ERFNet
-from perception.training.calibrate import binned_miou, fold_logit_bias, main, search_logit_bias
+from perception.training.calibrate import binned_miou, fold_logit_bias, search_logit_bias
+from sim.cli.calibrate import main
 
 
 def _shifted_logits(shift_weed: float, n: int = 4000, seed: int = 0):

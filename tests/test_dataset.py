@@ -111,7 +111,8 @@ def test_read_manifest_errors(tmp_path):
 def test_training_smoke_run_writes_loadable_weights(tmp_path):
     """Two steps of perception.training.train on a tiny render set: checkpoint, resume and weights + metadata."""
     pytest.importorskip("sim.world.world")
-    from perception.training.train import enet_class_weights, main, poly_lr
+    from perception.training.train import enet_class_weights, poly_lr
+    from sim.cli.train_net import main
     from perception.weights import load_weights
 
     w = enet_class_weights(np.array([90.0, 9.0, 1.0]))
@@ -157,7 +158,7 @@ def test_training_from_init_weights_keeps_lineage_and_normalisation(tmp_path):
     pytest.importorskip("sim.world.world")
     import torch
 
-    from perception.training.train import main
+    from sim.cli.train_net import main
     from perception.weights import load_metadata
 
     field = _tiny_field()

@@ -130,9 +130,4 @@ def parses_arguments(path: Path) -> bool:
 def test_only_the_commands_parse_arguments():
     """Every main() lives in sim.cli (and the two ways in); a library module never parses arguments."""
     commands = [m for m, path in project_modules().items() if parses_arguments(path) and layer_of(m) != "sim.cli"]
-    assert sorted(commands) == sorted(TRAINING_COMMANDS_NOT_MOVED_YET)
-
-
-# The network-training commands move into sim.cli once this round's retraining (issue 24) has landed.
-TRAINING_COMMANDS_NOT_MOVED_YET = ["perception.training.calibrate", "perception.training.dataset",
-                                   "perception.training.evaluate", "perception.training.train"]
+    assert commands == []

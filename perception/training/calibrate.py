@@ -1,4 +1,4 @@
-"""`python -m perception.training.calibrate`: fit per-class logit offsets on a calibration field and fold
+"""`python -m sim calibrate`: fit per-class logit offsets on a calibration field and fold
 them into the network's last layer.
 
 Why: training uses class-weighted cross-entropy, so the network's logits are shifted towards the
@@ -6,7 +6,7 @@ rare classes by about log(w_c) (logit adjustment, Menon et al. 2021). For small 
 turns soil around every weed patch into weed: precision, and with it IoU, drops. A constant
 offset b_c per class undoes it. The offsets are chosen to maximise the mean over GSD bins of the
 pooled mIoU on renders of a field that is neither trained nor evaluated on
-(`python -m perception.training.dataset --split calib`), by a coarse-to-fine grid search over
+(`python -m sim train-data --split calib`), by a coarse-to-fine grid search over
 (b_crop, b_weed) with b_soil = 0.
 
 The offsets are added to the bias of ERFNet's output layer, so the calibrated weights are an
@@ -15,9 +15,6 @@ offsets, the calibration field and the scores before and after.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -208,9 +205,9 @@ def calibrate_per_gsd(weights: Path, out: Path, gsds_m: Sequence[float], per_bin
 
     The offsets come on top of the weights' folded logit_bias, if any; the network is unchanged.
     """
-    from perception.training.gsd_bias import METADATA_KEY
     from perception.inference import Segmenter
     from perception.training.evaluate import render_heldout
+    from perception.training.gsd_bias import METADATA_KEY
 
     model, meta = load_weights(weights)
     if meta.get(METADATA_KEY) is not None:
@@ -239,38 +236,3 @@ def calibrate_per_gsd(weights: Path, out: Path, gsds_m: Sequence[float], per_bin
     meta[METADATA_KEY] = record
     save_weights(model, out, meta)
     return record
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m perception.training.calibrate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--weights", type=Path, required=True, help="uncalibrated weights (from perception.training.train)")
-    p.add_argument("--data", type=Path, default=None, help="calibration renders (python -m perception.training.dataset --split calib)")
-    p.add_argument("--out", type=Path, required=True, help="calibrated weights to write (metadata beside)")
-    p.add_argument("--stride", type=int, default=2, help="use every N-th pixel on each axis")
-    p.add_argument("--val", type=Path, default=None, help="validation renders to score the calibrated weights on (metadata)")
-    p.add_argument("--per-gsd-bin", action="store_true",
-                   help="instead: fit offsets per GSD bin on renders of the weights' training fields (no --data)")
-    p.add_argument("--gsds", default="1,1.5,2,2.5,3", help="with --per-gsd-bin: GSDs (cm/px) to render and fit")
-    p.add_argument("--per-bin", type=int, default=12, help="with --per-gsd-bin: renders per GSD and training field")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
-    args = p.parse_args(argv)
-    if args.stride < 1:
-        p.error("--stride must be >= 1")
-    if args.per_gsd_bin == (args.data is not None):
-        p.error("give --data (one offset vector) or --per-gsd-bin (offsets per GSD bin), exactly one")
-    try:
-        if args.per_gsd_bin:
-            gsds = [float(g) / 100.0 for g in args.gsds.split(",") if g.strip()]
-            record = calibrate_per_gsd(args.weights, args.out, gsds, args.per_bin, args.stride, args.seed, args.renderer)
-        else:
-            record = calibrate(args.weights, args.data, args.out, args.stride, args.val)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"perception.training.calibrate: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(record))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

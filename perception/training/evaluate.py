@@ -1,4 +1,4 @@
-"""`python -m perception.training.evaluate --weights FILE`: mIoU per GSD bin on held-out fields.
+"""`python -m sim evaluate --weights FILE`: mIoU per GSD bin on held-out fields.
 
 Held-out fields: procedural seed 201 (30 x 20 m, never trained on) and, when present, the
 eastern 25 % of potato-north.  Renders come straight from sim.world.World at the bin-centre
@@ -8,11 +8,7 @@ is reported beside it.  The last line printed is one JSON object.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
-import time
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -131,45 +127,11 @@ def format_table(scores: dict) -> str:
     return "\n".join(lines)
 
 
-def _nan_to_none(value):
+def nan_to_none(value):
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _nan_to_none(v) for k, v in value.items()}
+        return {k: nan_to_none(v) for k, v in value.items()}
     if isinstance(value, list):
-        return [_nan_to_none(v) for v in value]
+        return [nan_to_none(v) for v in value]
     return value
-
-
-def main(argv: list[str] | None = None) -> int:
-    from perception.inference import Segmenter
-    from perception.weights import DEFAULT_WEIGHTS
-
-    p = argparse.ArgumentParser(prog="python -m perception.training.evaluate", description=__doc__.splitlines()[0])
-    p.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
-    p.add_argument("--per-bin", type=int, default=12, help="renders per GSD bin and field")
-    p.add_argument("--no-real", action="store_true", help="skip potato-north even when present")
-    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
-    p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
-    p.add_argument("--seed", type=int, default=12345)
-    p.add_argument("--presets", default="classic,patchy", help="procedural presets of the held-out seed 201")
-    p.add_argument("--fields", default=None,
-                   help="comma-separated field folders to evaluate instead (e.g. the WeedMap test fields)")
-    args = p.parse_args(argv)
-    if args.per_bin < 1:
-        p.error("--per-bin must be >= 1")
-    t0 = time.perf_counter()
-    seg = Segmenter(args.weights, precision=args.precision)
-    fields = [Path(f) for f in args.fields.split(",")] if args.fields else None
-    presets = tuple(s.strip() for s in args.presets.split(",") if s.strip())
-    scores = score_samples(seg.segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
-                                                       presets, fields))
-    print(format_table(scores), file=sys.stderr)
-    result = {"weights": str(args.weights), "precision": seg.precision, "per_bin": args.per_bin,
-              "scores": scores, "eval_s": round(time.perf_counter() - t0, 1)}
-    print(json.dumps(_nan_to_none(result)))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -58,7 +58,7 @@ class GsdCalibratedSegmenter:
         where = f"weights metadata of {segmenter.weights_path}" if segmenter.weights_path else "Segmenter"
         if segmenter.metadata.get(METADATA_KEY) is None:
             raise ValueError(f"the {where} has no {METADATA_KEY} "
-                             "(fit one with python -m perception.training.calibrate --per-gsd-bin)")
+                             "(fit one with python -m sim calibrate --per-gsd-bin)")
         self.segmenter, self.batch = segmenter, int(batch)
         self.table = validate_gsd_bias(segmenter.metadata[METADATA_KEY], segmenter.num_classes, where)
 

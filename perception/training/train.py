@@ -1,4 +1,4 @@
-"""`python -m perception.training.train`: train ERFNet on rendered pairs (see perception.training.dataset).
+"""`python -m sim train`: train ERFNet on rendered pairs (see perception.training.dataset).
 
 - Loss: cross-entropy with class weights from the training label frequencies (ENet's
   w_c = 1 / ln(1.02 + p_c), which bounds the weights of rare classes), optionally raised to a
@@ -14,14 +14,12 @@
 - bf16 autocast on CPUs with native bf16 (AMX / AVX512-BF16); fp32 otherwise or with --precision fp32.
 - Checkpoints (model, optimiser, step, history) every N steps and at the end; --resume continues.
 - Validation mIoU per GSD bin on a held-out render set (--val, from
-  `python -m perception.training.dataset --split val`).
+  `python -m sim train-data --split val`).
 - Writes the weights and their metadata atomically (perception.weights.save_weights).
 """
 from __future__ import annotations
 
-import argparse
 import copy
-import json
 import math
 import os
 import sys
@@ -38,7 +36,7 @@ from perception.erfnet import ERFNet, count_parameters
 from perception.inference import Segmenter, resolve_precision
 from perception.training.dataset import load_pair, read_manifest, read_summary
 from perception.training.evaluate import score_samples
-from perception.weights import DEFAULT_WEIGHTS, load_weights, save_weights, weights_bands
+from perception.weights import load_weights, save_weights, weights_bands
 from sim.core.classes import IGNORE, WEED
 from sim.core.field import RGB_BANDS
 from sim.core.io import atomic_path
@@ -234,54 +232,15 @@ def poly_lr(base: float, progress: float, power: float = 0.9, floor: float = 0.0
     return base * max(floor, (1.0 - progress) ** power)
 
 
-# ---------------------------------------------------------------- main
+# ---------------------------------------------------------------- training loop
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m perception.training.train", description="Train ERFNet on rendered pairs.")
-    p.add_argument("--data", type=Path, required=True, help="training renders (python -m perception.training.dataset)")
-    p.add_argument("--val", type=Path, default=None, help="validation renders (--split val)")
-    p.add_argument("--out", type=Path, default=DEFAULT_WEIGHTS, help="weights file to write (metadata beside)")
-    p.add_argument("--checkpoint", type=Path, default=Path("runs/erfnet/checkpoint.pt"),
-                   help="checkpoint file, saved every --checkpoint-every steps (default runs/erfnet/checkpoint.pt)")
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--crop", type=int, default=240)
-    p.add_argument("--checkpoint-every", type=int, default=200, help="steps")
-    p.add_argument("--val-every", type=int, default=600, help="steps (0: only at the end)")
-    p.add_argument("--time-budget-min", type=float, default=None, help="stop cleanly after this many minutes")
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--init-weights", type=Path, default=None,
-                   help="start from these weights (fresh optimiser and schedule); the metadata keeps their lineage")
-    p.add_argument("--class-weight-power", type=float, default=1.0,
-                   help="raise the ENet class weights to this power (0: unweighted cross-entropy)")
-    p.add_argument("--weed-focus", type=float, default=0.0,
-                   help="fraction of crops placed on a weed pixel (0-1)")
-    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
-    p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
-    p.add_argument("--workers", type=int, default=1, help="data loader processes")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (tests, smoke runs)")
-    args = p.parse_args(argv)
-    for name in ("epochs", "batch_size", "crop", "checkpoint_every"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
-    if args.crop % 8:
-        p.error("--crop must be a multiple of 8")
-    if not (0.0 <= args.weed_focus <= 1.0):
-        p.error("--weed-focus must be in [0, 1]")
-    if not (0.0 <= args.class_weight_power <= 2.0):
-        p.error("--class-weight-power must be in [0, 2]")
-    if args.resume and args.init_weights is not None:
-        p.error("--resume and --init-weights exclude each other (resume continues a checkpoint)")
-    if not (args.lr > 0):
-        p.error("--lr must be > 0")
-    return args
+def train(args) -> dict:
+    """Train (or fine-tune, or resume) ERFNet; writes args.out with its metadata and returns the metadata.
 
-
-def train(args: argparse.Namespace) -> dict:
+    args: the options of ``python -m sim train`` (sim.cli.train_net.parse_args), any object with
+    those attributes.
+    """
     started = time.perf_counter()
     torch.manual_seed(args.seed)
     threads = args.threads or (os.cpu_count() or 1)
@@ -427,14 +386,3 @@ def train(args: argparse.Namespace) -> dict:
     save_weights(model.to(memory_format=torch.contiguous_format), args.out, meta)
     print(f"saved {args.out} ({count_parameters(model)} parameters, {step} steps, {epochs_done:.2f} epochs)", file=sys.stderr)
     return meta
-
-
-def main(argv: list[str] | None = None) -> int:
-    meta = train(parse_args(argv))
-    print(json.dumps({"out": "ok", "steps": meta["steps"], "epochs": meta["epochs"], "val_miou_per_gsd_bin": meta["val_miou_per_gsd_bin"]},
-                     allow_nan=True))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

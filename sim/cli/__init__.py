@@ -24,4 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "wind-envelope": ("sim.cli.wind_envelope", "up to which wind a mission completes with its capture tolerances"),
     "int8-trial": ("sim.cli.int8_trial", "int8 ERFNet against fp32: speed, label agreement, per-GSD mIoU, the ship verdict"),
     "offline-init": ("sim.cli.offline_init", "rewrite the default init field's shipped initialisation"),
+    "train-data": ("sim.cli.train_data", "render ERFNet training / validation pairs with the simulator's camera"),
+    "train": ("sim.cli.train_net", "train ERFNet on rendered pairs (fresh, further from earlier weights, or resumed)"),
+    "calibrate": ("sim.cli.calibrate", "per-class logit offsets fitted on a calibration field, folded into the weights"),
+    "evaluate": ("sim.cli.evaluate_net", "mIoU per GSD bin of a set of weights on held-out fields"),
 }

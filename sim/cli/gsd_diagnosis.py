@@ -8,7 +8,7 @@ Each field is segmented with the shipped weights for its bands unless a --weight
 same bands is given. Writes DIR/diagnosis.json (everything), DIR/diagnosis.md (the tables) and
 DIR/flips-<field>.png (examples of the largest flip directions). The method is described in
 perception.training.diagnose. --gsd-calibration compare scores each field twice, without and
-with the weights' per-GSD-bin offsets (python -m perception.training.calibrate --per-gsd-bin).
+with the weights' per-GSD-bin offsets (python -m sim calibrate --per-gsd-bin).
 """
 from __future__ import annotations
 
@@ -92,7 +92,6 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from perception.inference import Segmenter
-    from perception.training.gsd_bias import GsdCalibratedSegmenter
     from perception.training.diagnose import (
         diagnose,
         flip_figure,
@@ -102,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         predict_paired,
         render_paired,
     )
+    from perception.training.gsd_bias import GsdCalibratedSegmenter
     from perception.weights import load_metadata, weights_bands, weights_for_bands
     from sim.core.camera import CameraModel
     from sim.core.io import atomic_path, write_json_atomic
