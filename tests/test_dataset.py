@@ -180,3 +180,16 @@ def test_training_from_init_weights_keeps_lineage_and_normalisation(tmp_path):
     assert b["class_weights"] == pytest.approx(np.sqrt(a["class_weights"]), rel=1e-5)
     with pytest.raises(SystemExit):
         main(common + ["--out", str(tmp_path / "c.pt"), "--init-weights", str(tmp_path / "a.pt"), "--resume"])
+
+
+def test_gsd_sampling_log_draws_the_fine_end_more_densely():
+    from perception.training.dataset import sample_gsds
+
+    rng = np.random.default_rng(0)
+    uni, log = sample_gsds(rng, 0.01, 0.035, 20000), sample_gsds(rng, 0.01, 0.035, 20000, "log")
+    for g in (uni, log):
+        assert g.min() >= 0.01 and g.max() <= 0.035
+    assert np.mean(log < 0.015) > 1.4 * np.mean(uni < 0.015)  # log: ln1.5/ln3.5 = 32 %, uniform 20 %
+    assert abs(np.median(log) - np.sqrt(0.01 * 0.035)) < 5e-4  # log-uniform: the geometric mean is the median
+    with pytest.raises(ValueError, match="gsd_sampling"):
+        sample_gsds(rng, 0.01, 0.035, 3, "square")

@@ -252,6 +252,19 @@ def render_samples(
         yield pose, float(cap.gsd_m), cap.rgb, labels
 
 
+GSD_SAMPLINGS = ("uniform", "log")
+
+
+def sample_gsds(rng: np.random.Generator, lo: float, hi: float, n: int, sampling: str = "uniform") -> np.ndarray:
+    """n GSDs in [lo, hi]: uniform, or uniform in log GSD ('log': as many images per octave, so the
+    fine end, where an image holds few plants, is drawn more densely than uniform would)."""
+    if sampling == "uniform":
+        return rng.uniform(lo, hi, size=n)
+    if sampling == "log":
+        return np.exp(rng.uniform(np.log(lo), np.log(hi), size=n))
+    raise ValueError(f"gsd_sampling must be one of {', '.join(GSD_SAMPLINGS)}, got {sampling!r}")
+
+
 def generate_dataset(
     out_dir: str | Path,
     sources: Sequence[Source],
@@ -259,6 +272,7 @@ def generate_dataset(
     *,
     gsds: Sequence[float] | None = None,
     gsd_range: tuple[float, float] = GSD_RANGE_M,
+    gsd_sampling: str = "uniform",
     camera: CameraModel | None = None,
     seed: int = 0,
     renderer: str = "auto",
@@ -267,7 +281,8 @@ def generate_dataset(
 ) -> Path:
     """Render `per_source` pairs per source into out_dir; returns the manifest path.
 
-    gsds: explicit GSDs (m/px) cycled through (validation), else uniform in gsd_range.
+    gsds: explicit GSDs (m/px) cycled through (validation), else drawn in gsd_range by
+    `gsd_sampling` (sample_gsds).
     time_budget_s: stop cleanly (a complete, consistent manifest) once exceeded, sharing the
     budget equally between the sources.
     """
@@ -303,7 +318,7 @@ def generate_dataset(
                 wanted = [float(gsds[i % len(gsds)]) for i in range(per_source)]
             else:
                 cap = max(lo, min(hi, max_gsd_for_region(camera, region)))
-                wanted = [float(g) for g in rng.uniform(lo, cap, size=per_source)]
+                wanted = [float(g) for g in sample_gsds(rng, lo, cap, per_source, gsd_sampling)]
             deadline = None if time_budget_s is None else started + time_budget_s * (si + 1) / len(sources)
             bar = None
             if progress:
@@ -350,6 +365,7 @@ def generate_dataset(
             "image_height_px": camera.image_height_px,
         },
         "gsd_range_m": list(gsd_range) if gsds is None else None,
+        "gsd_sampling": gsd_sampling if gsds is None else None,
         "gsds_m": list(gsds) if gsds is not None else None,
         "label_counts": {"soil": int(counts[0]), "crop": int(counts[1]), "weed": int(counts[2]), "ignore": int(counts[255])},
         "renderer": used_renderer,

@@ -10,7 +10,8 @@ import json
 import sys
 from pathlib import Path
 
-from perception.training.dataset import GSD_RANGE_M, SUMMARY, VAL_GSDS_M, default_sources, generate_dataset, weedmap_sources
+from perception.training.dataset import (GSD_RANGE_M, GSD_SAMPLINGS, SUMMARY, VAL_GSDS_M, default_sources,
+                                         generate_dataset, weedmap_sources)
 
 
 def parse_gsd_range_cm(text: str) -> tuple[float, float]:
@@ -39,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gsd-range", type=parse_gsd_range_cm, default=None, metavar="LO,HI",
                    help="training GSD range in cm/px (default 0.8,3.5; WeedMap's source is 1 cm/px, so a "
                         "range starting at 1 never magnifies it)")
+    p.add_argument("--gsd-sampling", choices=GSD_SAMPLINGS, default="uniform",
+                   help="how training GSDs are drawn in the range: uniform, or uniform in log GSD (more fine images)")
     args = p.parse_args(argv)
     if args.split.startswith("weedmap-"):
         sources = weedmap_sources(args.split.split("-", 1)[1])
@@ -50,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         args.per_field,
         gsds=VAL_GSDS_M if args.split in ("val", "calib", "weedmap-val") else None,
         gsd_range=GSD_RANGE_M if args.gsd_range is None else args.gsd_range,
+        gsd_sampling=args.gsd_sampling,
         seed=args.seed,
         renderer=args.renderer,
         time_budget_s=None if args.time_budget_min is None else 60.0 * args.time_budget_min,
