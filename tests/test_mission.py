@@ -319,3 +319,26 @@ def test_a_mission_steps_from_outside_as_run_flies_it():
     step = mission.step(Decision(True, h, {"reason": "test"}))
     assert step.info["descents"] == 1 and step.info["images"] > 2
     mission.close()
+
+
+def test_an_adaptive_mission_is_warned_of_a_level_the_validation_curve_says_does_not_pay(tmp_path):
+    """The weights' per-GSD validation curve dips at 2 cm/px (below 3 cm/px): the mission says so
+    at start-up, naming the level; with the shipped curve (rising) it says nothing."""
+    import json
+    import shutil
+
+    from sim.core.resources import asset_path
+    from sim.mission.conductor import Mission
+
+    weights = tmp_path / "w.pt"
+    shutil.copy(asset_path("erfnet_weights.pt"), weights)
+    meta = json.loads(asset_path("erfnet_weights.json").read_text())
+    meta["val_miou_per_gsd_bin"] = {"val": {"1.0": 0.80, "2.0": 0.60, "3.0": 0.65}}
+    (tmp_path / "w.json").write_text(json.dumps(meta))
+    said = []
+    Mission(MissionConfig(strategy="adaptive-field", weights=weights, **STEP_CONFIG), log=said.append)._load()
+    warnings = [m for m in said if m.startswith("warning:")]
+    assert len(warnings) == 1 and "2 cm/px" in warnings[0] and "3 cm/px" in warnings[0]
+    said.clear()
+    Mission(MissionConfig(strategy="adaptive-field", **STEP_CONFIG), log=said.append)._load()
+    assert not [m for m in said if m.startswith("warning:")]
