@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pybullet as p
 import pytest
+from worlds import make_world
 
 import sim.world.render as render
 from sim.core.camera import CameraModel
@@ -40,20 +41,6 @@ from sim.world.world import World
 SHARED_FIELD = reference_fields_dir() / "potato-north"
 SMALL_CAM = CameraModel(image_width_px=160, image_height_px=120)  # focal 183.33 px
 PALETTE = np.array([[120, 80, 50], [30, 170, 40], [230, 210, 20]], np.uint8)
-_EGL_ERROR: list[str] = []
-
-
-def make_world(field: Field, renderer: str, cache: Path, **kw) -> World:
-    """A World, skipping the test cleanly where EGL cannot load here."""
-    if renderer == "egl" and _EGL_ERROR:
-        pytest.skip(_EGL_ERROR[0])
-    try:
-        return World(field, renderer, cache, **kw)
-    except RuntimeError as exc:
-        if renderer != "egl":
-            raise
-        _EGL_ERROR.append(f"EGL unavailable: {exc}")
-        pytest.skip(_EGL_ERROR[0])
 
 
 def coded_field(h: int = 300, w: int = 400, gsd: float = 0.01) -> Field:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 import pytest
+from worlds import make_world
 
 from sim.core.camera import CameraModel, ground_footprint_polygon
 from sim.core.field import Field
@@ -38,15 +39,6 @@ def cache(tmp_path_factory):
 def beet_field() -> Field:
     """8 m x 6 m at 5 mm/px: one tile of sim.world.ground."""
     return generate_field(5, width_m=8.0, height_m=6.0, config="classic")
-
-
-def _world(field, renderer, cache, **kw) -> World:
-    try:
-        return World(field, renderer, cache, **kw)
-    except RuntimeError as exc:
-        if renderer != "egl":
-            raise
-        pytest.skip(f"EGL unavailable: {exc}")
 
 
 def test_footprint_window_covers_the_footprint_on_the_block_grid() -> None:
@@ -109,7 +101,7 @@ def test_streamed_render_equals_the_tiles_render(renderer, cache, beet_field) ->
     for gsd in (0.005, 0.01, 0.024, 0.03) if renderer == "tiny" else (0.01, 0.024):
         imgs = {}
         for ground in ("tiles", "stream"):  # one EGL world at a time: two EGL plugins in one process disagree
-            with _world(field, renderer, cache, ground=ground) as w:
+            with make_world(field, renderer, cache, ground=ground) as w:
                 imgs[ground] = [w.capture(SMALL_CAM, Pose(x, y, SMALL_CAM.altitude_for_gsd(gsd), yaw)) for x, y, yaw in POSES]
         for a, b in zip(imgs["tiles"], imgs["stream"]):
             np.testing.assert_array_equal(a.labels, b.labels)
