@@ -32,7 +32,7 @@ from perception.fusion import NUM_CLASSES, BayesFusion
 from perception.metrics import SegmentationScores, confusion_matrix, scores_from_confusion
 from sim.core.classes import IGNORE, UNOBSERVED, label_thumbnail
 from sim.core.field import Field
-from sim.core.window import centre_labels
+from sim.core.window import centre_labels, centre_sample
 
 _OUTSIDE = 255  # border value of the warp: cell centre outside the image
 
@@ -214,11 +214,7 @@ class FieldMap:
         field_labels = np.asarray(field_labels)
         if field_labels.shape != self.field_shape:
             raise ValueError(f"field labels shape {field_labels.shape} != map's field shape {self.field_shape}")
-        k = self.cell_px
-        if k == 1:
-            return field_labels
-        gh, gw = self.shape
-        return field_labels[k // 2 : gh * k : k, k // 2 : gw * k : k]
+        return centre_sample(field_labels, self.cell_px)
 
     def observed_fraction(self) -> float:
         """Share of the cells with ground truth (all cells without it) that some image has seen

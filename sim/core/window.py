@@ -127,6 +127,13 @@ def block_mean(rgb: np.ndarray, step: int) -> np.ndarray:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def centre_sample(labels: np.ndarray, step: int) -> np.ndarray:
+    """The label at the centre pixel of every whole step x step cell of an H x W array
+    ((H // step) x (W // step), partial cells at the east and south edges dropped); a view."""
+    gh, gw = labels.shape[0] // step, labels.shape[1] // step
+    return labels[step // 2: gh * step: step, step // 2: gw * step: step]
+
+
 def centre_labels(field, step: int) -> np.ndarray:
     """The field's label at the centre pixel of every whole step x step cell ((H // step) x
     (W // step), partial cells at the east and south edges dropped): the ground truth of a map
@@ -138,7 +145,7 @@ def centre_labels(field, step: int) -> np.ndarray:
     gh, gw = field.height_px // step, field.width_px // step
     blocks = getattr(field, "label_blocks", None)
     if not callable(blocks):
-        return np.ascontiguousarray(np.asarray(field.labels)[step // 2: gh * step: step, step // 2: gw * step: step])
+        return np.ascontiguousarray(centre_sample(np.asarray(field.labels), step))
     out = np.full((gh, gw), IGNORE, np.uint8)
     for r0, c0, lab in blocks():
         h, w = lab.shape
