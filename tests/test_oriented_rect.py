@@ -92,3 +92,10 @@ def test_oriented_rect_rejects_bad_values():
         OrientedRect(0, 0, -1, 1, 0)
     with pytest.raises(ValueError, match="angle"):
         OrientedRect(0, 0, 1, 1, math.inf)
+
+
+def test_rect_around_points_with_a_margin():
+    pts = np.array([[1.0, 2.0], [3.5, -1.0], [2.0, 4.0]])
+    assert Rect.around(pts) == Rect(1.0, -1.0, 3.5, 4.0)
+    assert Rect.around(pts, 0.5) == Rect(0.5, -1.5, 4.0, 4.5)
+    assert all(type(v) is float for v in (Rect.around(pts).x0, Rect.around(pts).y1))

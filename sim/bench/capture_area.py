@@ -23,14 +23,15 @@ STRETCH = 40  # captures per area: a stretch of the lawnmower through the field'
 
 def _touched_tiles(field, camera, poses) -> set[tuple[int, int]]:
     from sim.core.camera import ground_footprint_polygon
+    from sim.core.geometry import Rect
 
     t, out = field.tiles.tile_px, set()
     for pose in poses:
         fp = ground_footprint_polygon(camera, pose)
-        (x0, y0), (x1, y1) = fp.min(axis=0) - 1.0, fp.max(axis=0) + 1.0
-        c0, c1 = max(0, int(x0 / field.gsd_m) // t), min(field.tile_grid[1] - 1, int(x1 / field.gsd_m) // t)
-        r0 = max(0, int((field.height_m - y1) / field.gsd_m) // t)
-        r1 = min(field.tile_grid[0] - 1, int((field.height_m - y0) / field.gsd_m) // t)
+        box = Rect.around(fp, 1.0)
+        c0, c1 = max(0, int(box.x0 / field.gsd_m) // t), min(field.tile_grid[1] - 1, int(box.x1 / field.gsd_m) // t)
+        r0 = max(0, int((field.height_m - box.y1) / field.gsd_m) // t)
+        r1 = min(field.tile_grid[0] - 1, int((field.height_m - box.y0) / field.gsd_m) // t)
         out.update((i, j) for i in range(r0, r1 + 1) for j in range(c0, c1 + 1))
     return out
 

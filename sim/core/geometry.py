@@ -27,6 +27,13 @@ class Rect:
         if not (self.x1 >= self.x0 and self.y1 >= self.y0):
             raise ValueError(f"Rect needs x0 <= x1 and y0 <= y1, got {self}")
 
+    @classmethod
+    def around(cls, points: np.ndarray, margin: float = 0.0) -> "Rect":
+        """The axis-aligned box around N x 2 world points, grown by `margin` metres on every side."""
+        pts = np.asarray(points, dtype=float)
+        lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+        return cls(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
     @property
     def width(self) -> float:
         return self.x1 - self.x0
@@ -110,8 +117,7 @@ class OrientedRect:
     @property
     def bounds(self) -> Rect:
         """The axis-aligned rectangle around it (clipped to `within`)."""
-        c = self.corners()
-        box = Rect(float(c[:, 0].min()), float(c[:, 1].min()), float(c[:, 0].max()), float(c[:, 1].max()))
+        box = Rect.around(self.corners())
         if self.within is not None:
             box = box.intersection(self.within) or Rect(box.x0, box.y0, box.x0, box.y0)
         return box

@@ -86,10 +86,8 @@ def footprint_window(footprint_xy: np.ndarray, level: int, field_gsd_m: float, f
     fp = np.asarray(footprint_xy, dtype=float)
     if fp.ndim != 2 or fp.shape[1] != 2 or not np.isfinite(fp).all():
         raise ValueError(f"footprint must be N x 2 finite world points, got shape {fp.shape}")
-    texel_m = field_gsd_m * 2**level
-    m = MARGIN_TEXELS * texel_m
-    lo, hi = fp.min(axis=0) - m, fp.max(axis=0) + m
-    return snap_window(Rect(lo[0], lo[1], hi[0], hi[1]), field_height_px, field_gsd_m, CHUNK_TEXELS * 2**level)
+    margin_m = MARGIN_TEXELS * field_gsd_m * 2**level
+    return snap_window(Rect.around(fp, margin_m), field_height_px, field_gsd_m, CHUNK_TEXELS * 2**level)
 
 
 def window_rect(key: WindowKey, field_gsd_m: float, field_height_px: int) -> Rect:

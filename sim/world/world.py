@@ -35,10 +35,7 @@ def stream_by_default(field) -> bool:
 
 def footprint_label_rect(footprint_xy: np.ndarray, field_gsd_m: float) -> Rect:
     """The world rectangle whose labels a capture over `footprint_xy` samples (bounding box plus a margin)."""
-    fp = np.asarray(footprint_xy, dtype=float)
-    m = LABEL_MARGIN_PX * field_gsd_m
-    lo, hi = fp.min(axis=0) - m, fp.max(axis=0) + m
-    return Rect(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return Rect.around(footprint_xy, LABEL_MARGIN_PX * field_gsd_m)
 
 
 class World:
