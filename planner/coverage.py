@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from sim.core.camera import CameraModel
 from sim.core.datamask import DataMask
 from sim.core.geometry import OrientedRect, Rect, clip_to_rect, extent_along, min_width_rect
@@ -237,7 +239,7 @@ def _turned_descent_candidates(camera: CameraModel, parent: Pose, altitude_m: fl
         if len(inside) < 3:
             raise ValueError(f"descent_plan: the footprint {region} of the parent does not overlap {within}")
         u, v = region.to_local(inside[:, 0], inside[:, 1])
-        clipped = Rect(float(u.min()), float(v.min()), float(u.max()), float(v.max())).intersection(local)
+        clipped = Rect.around(np.stack([u, v], axis=1)).intersection(local)
         if clipped is None:
             raise ValueError(f"descent_plan: the footprint {region} of the parent does not overlap {within}")
         local = clipped
