@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from sim.core.camera import CameraModel
-from sim.core.capture import ground_mask
+from sim.core.capture import pixels_inside
 from sim.core.classes import IGNORE
 from sim.core.field import Field
 from sim.core.geometry import Rect
@@ -246,10 +246,14 @@ def render_samples(
             if min_labelled <= 0 or labelled_fraction(field, camera, pose) >= min_labelled:
                 break
         cap = world.capture(camera, pose)
-        labels = cap.labels.copy()
-        inside = ground_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0], region)
-        labels[~inside] = IGNORE
-        yield pose, float(cap.gsd_m), cap.rgb, labels
+        yield pose, float(cap.gsd_m), cap.rgb, labels_in_region(cap, field, region)
+
+
+def labels_in_region(capture, field: Field, region: Rect) -> np.ndarray:
+    """A copy of the capture's labels, IGNORE where a pixel's ground lies outside `region`."""
+    labels = capture.labels.copy()
+    labels[~pixels_inside(capture, field, region)] = IGNORE
+    return labels
 
 
 GSD_SAMPLINGS = ("uniform", "log")

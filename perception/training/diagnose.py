@@ -137,7 +137,7 @@ def paired_poses(field, region, camera, gsds_m: Sequence[float], n: int, rng: np
 
 def render_paired(world, field, region, camera, poses, gsds_m: Sequence[float]) -> list[dict[float, PairedShot]]:
     """Per pose, {gsd: PairedShot} at every GSD (same x, y, yaw; altitude for the GSD)."""
-    from sim.core.capture import ground_mask
+    from perception.training.dataset import labels_in_region
     from sim.core.pose import Pose
 
     out = []
@@ -145,9 +145,7 @@ def render_paired(world, field, region, camera, poses, gsds_m: Sequence[float]) 
         shots = {}
         for g in gsds_m:
             cap = world.capture(camera, Pose(p.x, p.y, camera.altitude_for_gsd(g), p.yaw))
-            labels = cap.labels.copy()
-            labels[~ground_mask(field, cap.image_to_field, labels.shape[1], labels.shape[0], region)] = IGNORE
-            shots[g] = PairedShot(float(cap.gsd_m), cap.rgb, labels, cap.image_to_field)
+            shots[g] = PairedShot(float(cap.gsd_m), cap.rgb, labels_in_region(cap, field, region), cap.image_to_field)
         out.append(shots)
     return out
 
