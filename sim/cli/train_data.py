@@ -10,8 +10,15 @@ import json
 import sys
 from pathlib import Path
 
-from perception.training.dataset import (GSD_RANGE_M, GSD_SAMPLINGS, SUMMARY, VAL_GSDS_M, default_sources,
-                                         generate_dataset, weedmap_sources)
+from perception.training.dataset import (
+    GSD_RANGE_M,
+    GSD_SAMPLINGS,
+    SUMMARY,
+    VAL_GSDS_M,
+    default_sources,
+    generate_dataset,
+    weedmap_sources,
+)
 
 
 def parse_gsd_range_cm(text: str) -> tuple[float, float]:
@@ -37,9 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
     p.add_argument("--time-budget-min", type=float, default=None)
-    p.add_argument("--gsd-range", type=parse_gsd_range_cm, default=None, metavar="LO,HI",
-                   help="training GSD range in cm/px (default 0.8,3.5; WeedMap's source is 1 cm/px, so a "
-                        "range starting at 1 never magnifies it)")
+    p.add_argument("--gsd-range", type=parse_gsd_range_cm, default=GSD_RANGE_M, metavar="LO,HI",
+                   help=f"training GSD range in cm/px (default {GSD_RANGE_M[0] * 100:g},{GSD_RANGE_M[1] * 100:g}; "
+                        "WeedMap's source is 1 cm/px, so a range starting at 1 never magnifies it)")
     p.add_argument("--gsd-sampling", choices=GSD_SAMPLINGS, default="uniform",
                    help="how training GSDs are drawn in the range: uniform, or uniform in log GSD (more fine images)")
     args = p.parse_args(argv)
@@ -52,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         sources,
         args.per_field,
         gsds=VAL_GSDS_M if args.split in ("val", "calib", "weedmap-val") else None,
-        gsd_range=GSD_RANGE_M if args.gsd_range is None else args.gsd_range,
+        gsd_range=args.gsd_range,
         gsd_sampling=args.gsd_sampling,
         seed=args.seed,
         renderer=args.renderer,
