@@ -91,7 +91,7 @@ def test_large_farm_resolves_tiled_without_painting(tmp_path) -> None:
 
 def test_window_across_tile_seams_equals_tiles_and_direct_paint(small) -> None:
     # rows 900..1150 and columns 950..1100 straddle both tile seams (1024)
-    rgb, lab = small.window(900, 1150, 950, 1100)
+    rgb, lab = small.pixels(900, 1150, 950, 1100)
     t00, t01, t10, t11 = (small.tile(i, j) for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
     cut = np.block([[t00[1][900:, 950:], t01[1][900:, :76]], [t10[1][:126, 950:], t11[1][:126, :76]]])
     assert np.array_equal(lab, cut)
@@ -103,7 +103,7 @@ def test_window_across_tile_seams_equals_tiles_and_direct_paint(small) -> None:
 
 
 def test_pixels_are_pinned(small) -> None:
-    rgb, lab = small.window(0, small.height_px, 0, small.width_px)
+    rgb, lab = small.pixels(0, small.height_px, 0, small.width_px)
     assert _digest(rgb, lab) == FARM_20M_DIGEST
 
 
@@ -112,12 +112,12 @@ def test_any_window_is_the_same_whatever_was_painted_before(small) -> None:
     a = fresh.window(1500, 1700, 300, 700)
     fresh.window(0, 400, 0, 400)
     b = fresh.window(1500, 1700, 300, 700)
-    c = small.window(1500, 1700, 300, 700)
+    c = small.pixels(1500, 1700, 300, 700)
     assert all(np.array_equal(x, y) for x, y in zip(a, b)) and all(np.array_equal(x, y) for x, y in zip(a, c))
 
 
 def test_chunk_seams_are_invisible(small) -> None:
-    rgb, lab = small.window(0, small.height_px, 0, small.width_px)
+    rgb, lab = small.pixels(0, small.height_px, 0, small.width_px)
     inside = lab != IGNORE
     g = rgb.astype(np.int32).sum(axis=2)
 
@@ -155,7 +155,7 @@ def test_tile_cache_checks(tmp_path, small) -> None:
 
 
 def test_boundary_no_data_and_classes(small) -> None:
-    rgb, lab = small.window(0, small.height_px, 0, small.width_px)
+    rgb, lab = small.pixels(0, small.height_px, 0, small.width_px)
     values = set(np.unique(lab).tolist())
     assert values <= {SOIL, CROP, WEED, IGNORE} and {SOIL, CROP, IGNORE} <= values
     outside = lab == IGNORE
@@ -233,7 +233,7 @@ def test_small_farm_is_a_plain_field(small) -> None:
     field = small.to_field(workers=1)
     assert field.rgb.shape == (2000, 2000, 3) and field.name == small.name
     assert field.boundary_m is not None and np.allclose(field.boundary_m, small.boundary_m)
-    rgb, lab = small.window(0, 2000, 0, 2000)
+    rgb, lab = small.pixels(0, 2000, 0, 2000)
     assert np.array_equal(field.rgb, rgb) and np.array_equal(field.labels, lab)
     again = small.to_field(workers=1)  # from its cache entry
     assert again.digest == field.digest

@@ -86,7 +86,7 @@ def test_farm_window_equals_the_crop_of_the_whole_raster(farm, whole, gsd_m) -> 
     r0, c0, k = win.r0, win.c0, win.step
     h, w = win.labels.shape
     np.testing.assert_array_equal(win.labels, whole.labels[r0 + k // 2: r0 + k * h: k, c0 + k // 2: c0 + k * w: k])
-    _rgb, lab = farm.window(900, 1100, 1000, 1050)  # the pixel form still answers
+    _rgb, lab = farm.pixels(900, 1100, 1000, 1050)  # field pixels, the same rasters
     np.testing.assert_array_equal(lab, whole.labels[900:1100, 1000:1050])
 
 

@@ -74,7 +74,7 @@ def bench_farm(spec: str, workers: int, cache_dir: str) -> dict:
         r0 = int(rng.integers(0, again.height_px - 1080))
         c0 = int(rng.integers(0, again.width_px - 1440))
         t0 = time.perf_counter()
-        again.window(r0, r0 + 1080, c0, c0 + 1440)
+        again.pixels(r0, r0 + 1080, c0, c0 + 1440)
         wins.append((time.perf_counter() - t0) * 1e3)
     out["window_1440x1080_ms"] = float(np.median(wins))
     t0 = time.perf_counter()

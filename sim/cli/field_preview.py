@@ -282,7 +282,7 @@ def farm_figures(farm, real: Field | None, out_overview: Path, out_zoom: Path, m
     r0, c0 = _farm_window(farm, zw, zh)
     rows = int(round(zh / farm.gsd_m))
     colsn = int(round(zw / farm.gsd_m))
-    z_rgb, z_lab = farm.window(r0, r0 + rows, c0, c0 + colsn)
+    z_rgb, z_lab = farm.pixels(r0, r0 + rows, c0, c0 + colsn)
     x0, y0 = farm.pixel_to_world(c0, r0 + rows)
     zooms = [(farm.name, f"window from x {x0:.1f} m, y {y0:.1f} m (most crop and weed)", z_rgb, z_lab)]
     if real is not None:

@@ -174,15 +174,9 @@ class FarmField:
         """(rgb, labels) of tile (i, j), memory-mapped read-only (painted on first use)."""
         return self.tiles.tile(i, j)
 
-    def window(self, *args, **kwargs):
-        """window(rect, gsd_m=None): the RasterWindow of a world rectangle at gsd_m, as Field.window
-        (sim.core.window), read from the tiles; window(r0, r1, c0, c1): (rgb, labels) of field
-        pixels [r0, r1) x [c0, c1).  Both paint the missing tiles they touch."""
-        if args and isinstance(args[0], Rect) or "rect" in kwargs:
-            return self._window_m(*args, **kwargs)
-        return self.pixels(*args, **kwargs)
-
-    def _window_m(self, rect: Rect, gsd_m: float | None = None) -> RasterWindow:
+    def window(self, rect: Rect, gsd_m: float | None = None) -> RasterWindow:
+        """The RasterWindow of a world rectangle at gsd_m, as Field.window (sim.core.window), read
+        from the tiles (painting the missing ones it touches)."""
         return read_window(self.tiles.window, self.shape, self.gsd_m, rect, self.gsd_m if gsd_m is None else gsd_m)
 
     def pixels(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
