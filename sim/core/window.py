@@ -77,6 +77,12 @@ def snap_window(rect: Rect, field_height_px: int, field_gsd_m: float, step: int)
     return r0, max(r1, r0 + step), c0, max(c1, c0 + step)
 
 
+def pixels_rect(r0: int, r1: int, c0: int, c1: int, field_height_px: int, field_gsd_m: float) -> Rect:
+    """The world rectangle of field pixels [r0, r1) x [c0, c1) (field row 0 is the north edge)."""
+    g = field_gsd_m
+    return Rect(c0 * g, (field_height_px - r1) * g, c1 * g, (field_height_px - r0) * g)
+
+
 def _clamped(a: int, b: int, n: int) -> tuple[int, int]:
     """The part of [a, b) inside [0, n), or the nearest edge pixel when they do not meet."""
     lo = min(max(a, 0), n - 1)
@@ -98,8 +104,7 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
     rgb, lab = np.asarray(rgb), np.asarray(lab)
     if (ra, rb, ca, cb) != (r0, r1, c0, c1):
         if r0 <= ra and rb <= r1 and c0 <= ca and cb <= c1:  # the window holds the field part it read: pad it
-            pads = (ra - r0, r1 - rb, ca - c0, c1 - cb)
-            (top, bottom, left, right) = pads
+            top, bottom, left, right = ra - r0, r1 - rb, ca - c0, c1 - cb
             rgb = np.pad(rgb, ((top, bottom), (left, right), (0, 0)), mode="edge")
             lab = np.pad(lab, ((top, bottom), (left, right)), mode="constant", constant_values=IGNORE)
         else:  # no overlap on an axis: the nearest edge pixel, repeated
@@ -109,9 +114,9 @@ def read_window(read: Read, shape: tuple[int, int], field_gsd_m: float, rect: Re
             lab = np.full((r1 - r0, c1 - c0), IGNORE, np.uint8)
     if step > 1:
         rgb = block_mean(rgb, step)
-        lab = lab[step // 2::step, step // 2::step]
-    win_rect = Rect(c0 * field_gsd_m, (h - r1) * field_gsd_m, c1 * field_gsd_m, (h - r0) * field_gsd_m)
-    return RasterWindow(rgb=np.ascontiguousarray(rgb), labels=np.ascontiguousarray(lab), rect=win_rect,
+        lab = centre_sample(lab, step)  # the window is whole blocks: every block's centre pixel
+    return RasterWindow(rgb=np.ascontiguousarray(rgb), labels=np.ascontiguousarray(lab),
+                        rect=pixels_rect(r0, r1, c0, c1, h, field_gsd_m),
                         gsd_m=step * field_gsd_m, r0=r0, c0=c0, step=step)
 
 

@@ -36,7 +36,7 @@ import pybullet as p
 
 from sim.core.geometry import Rect
 from sim.core.io import cache_dir as core_cache_dir
-from sim.core.window import snap_window
+from sim.core.window import pixels_rect, snap_window
 from sim.world.ground import (
     COLLISION_THICKNESS_M,
     MAX_TILE_PX,
@@ -92,8 +92,7 @@ def footprint_window(footprint_xy: np.ndarray, level: int, field_gsd_m: float, f
 
 def window_rect(key: WindowKey, field_gsd_m: float, field_height_px: int) -> Rect:
     """The world rectangle of a window's field pixels."""
-    g = field_gsd_m
-    return Rect(key.c0 * g, (field_height_px - key.r1) * g, key.c1 * g, (field_height_px - key.r0) * g)
+    return pixels_rect(key.r0, key.r1, key.c0, key.c1, field_height_px, field_gsd_m)
 
 
 def window_texture(field, key: WindowKey) -> np.ndarray:
