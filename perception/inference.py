@@ -13,7 +13,9 @@ Speed on CPU comes from these, all checked to keep the labels of the fp32 networ
 - channels_last memory format;
 - subnormal floats flushed to zero (perception.weights also zeroes subnormal weights).
 device="cuda" (or "auto" where torch sees a GPU) runs the same graph on the GPU.
-Input normalisation comes from the weights metadata, never from here.
+Input normalisation comes from the weights metadata, never from here, and so does the context
+pass (perception.context_pass): given an image's GSD, weights that record one segment images
+finer than its GSD a second time, shrunk, and average the two passes' class probabilities.
 """
 from __future__ import annotations
 
@@ -32,13 +34,17 @@ import torch.nn.functional as F
 from torch import nn
 
 from perception import precision as _precision
+from perception.context_pass import ContextPass, fuse, shrink
+from perception.context_pass import from_metadata as context_from_metadata
 from perception.erfnet import ERFNet, pad_amounts
 from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation, weights_bands
 from sim.core.field import RGB_BANDS
+from sim.core.io import file_digest
 from sim.core.threads import ThreadBudget
 
 PRECISIONS = _precision.PRECISIONS
 DEVICES = ("auto", "cpu", "cuda")
+CONTEXT_PASS_SETTINGS = ("weights", "off")
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 # Subnormal floats flushed to zero (FTZ/DAZ) for this process. Trained weights leave some
@@ -160,7 +166,7 @@ class _Labeller(nn.Module):
         self.dtype = dtype
         self.pad = (pad_h, pad_w)
 
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # N x H x W x 3 uint8
+    def scores(self, images: torch.Tensor) -> torch.Tensor:  # N x H x W x 3 uint8 -> N x C x H x W logits
         h, w = images.shape[1], images.shape[2]
         x = images.permute(0, 3, 1, 2).float().div(255.0)
         x = ((x - self.mean) / self.std).contiguous(memory_format=torch.channels_last)
@@ -168,11 +174,22 @@ class _Labeller(nn.Module):
         if pad_h or pad_w:
             mode = "reflect" if (pad_h < h and pad_w < w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode).contiguous(memory_format=torch.channels_last)
-        out = self.core(x.to(self.dtype))[:, :, :h, :w]
+        return self.core(x.to(self.dtype))[:, :, :h, :w]
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # N x H x W x 3 uint8
+        out = self.scores(images)
         labels = out.argmax(dim=1).to(torch.uint8)
         top2 = out.float().softmax(dim=1).topk(2, dim=1).values
         confidence = ((top2[:, 0] - top2[:, 1]) * 255.0).round().to(torch.uint8)
         return labels, confidence
+
+
+class _Probabilities(_Labeller):
+    """uint8 images in, float32 class probabilities (softmax) out: the graph of the context pass,
+    whose two passes are averaged before the argmax (perception.context_pass)."""
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        return self.scores(images).float().softmax(dim=1)
 
 
 def _check_image(img: Any, index: int) -> np.ndarray:
@@ -217,6 +234,7 @@ class Segmenter:
         cache_dir: str | Path | None = None,
         candidates: Sequence[str] | None = None,
         timer: Callable[[], float] = time.perf_counter,
+        context_pass: str | ContextPass = "weights",
     ) -> None:
         if model is not None and weights is not None:
             raise ValueError("give either weights (a file) or model (in memory), not both")
@@ -232,6 +250,7 @@ class Segmenter:
             norm = normalisation if normalisation is not None else DEFAULT_NORMALISATION
             self.bands = tuple(bands)
         self.normalisation = validate_normalisation(norm, "Segmenter normalisation")
+        self.context = self._context_pass(context_pass)
         if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
         self.device = resolve_device(device)
@@ -245,7 +264,7 @@ class Segmenter:
         self.num_classes = int(model.num_classes)
         core = _Core(copy.deepcopy(model)).eval()
         self._cores: dict[str, nn.Module] = {"fp32": core.to(memory_format=torch.channels_last).to(self.device)}
-        self._labellers: dict[tuple[int, int, int, int], nn.Module] = {}
+        self._labellers: dict[tuple, nn.Module] = {}
         self.cache_dir = cache_dir
         self._candidates = tuple(candidates) if candidates is not None else precision_candidates(self.device)
         for p in self._candidates:
@@ -258,6 +277,24 @@ class Segmenter:
         choice = _precision.preselect(precision, self._candidates, forced_by)
         if choice is not None:
             self._apply(choice)
+
+    def _context_pass(self, setting: str | ContextPass) -> ContextPass | None:
+        """The context pass to run: the weights' own ("weights"; none where they record none), none
+        ("off"), or the one given."""
+        if isinstance(setting, ContextPass):
+            return setting
+        if setting not in CONTEXT_PASS_SETTINGS:
+            raise ValueError(f"context_pass: expected one of {', '.join(CONTEXT_PASS_SETTINGS)} or a ContextPass, "
+                             f"got {setting!r}")
+        if setting == "off":
+            return None
+        return context_from_metadata(self.metadata, f"weights metadata of {self.weights_path}")
+
+    @property
+    def identity(self) -> str:
+        """What the labels depend on beyond the image: the weights file and the context pass (cache keys)."""
+        weights = file_digest(self.weights_path) if self.weights_path else "in-memory"
+        return weights if self.context is None else f"{weights}+context:{self.context.gsd_m:g}:{self.context.weight:g}"
 
     # ------------------------------------------------------------------ precision
     def _apply(self, choice: _precision.Choice) -> None:
@@ -330,11 +367,12 @@ class Segmenter:
         return probe
 
     # ------------------------------------------------------------------ graphs
-    def _trace(self, precision: str, x: torch.Tensor) -> nn.Module:
-        """The image-to-labels module for this input's shape in `precision`, traced where jit (a
-        first run either way)."""
+    def _trace(self, precision: str, x: torch.Tensor, probabilities: bool = False) -> nn.Module:
+        """The image-to-labels module (image-to-probabilities where `probabilities`) for this input's
+        shape in `precision`, traced where jit (a first run either way)."""
         pad_h, pad_w = pad_amounts(int(x.shape[1]), int(x.shape[2]))
-        mod = _Labeller(self._core_for(precision), self.normalisation["mean"], self.normalisation["std"],
+        graph = _Probabilities if probabilities else _Labeller
+        mod = graph(self._core_for(precision), self.normalisation["mean"], self.normalisation["std"],
                         DTYPES[precision], pad_h, pad_w).to(self.device).eval()
         if not self.jit:
             mod(x)
@@ -352,7 +390,7 @@ class Segmenter:
             mod(x)
         return mod
 
-    def _labeller_for(self, x: torch.Tensor) -> nn.Module:
+    def _labeller_for(self, x: torch.Tensor, probabilities: bool = False) -> nn.Module:
         """The image-to-labels graph for this input shape and thread count: traced and frozen on
         first use (jit).
 
@@ -360,10 +398,10 @@ class Segmenter:
         were compiled with, so a graph built on 2 threads still ran on 2 after the budget dropped
         to 1 (with one busy sibling process: 244 ms an image instead of 41 ms, its threads spinning
         at every barrier for a core the sibling held)."""
-        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads)
+        key = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]), self.threads) + (("p",) if probabilities else ())
         mod = self._labellers.get(key)
         if mod is None:
-            mod = self._finish(self._trace(self.precision, x), x)
+            mod = self._finish(self._trace(self.precision, x, probabilities), x)
             self._labellers[key] = mod
         return mod
 
@@ -388,19 +426,57 @@ class Segmenter:
         """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
         return self.segment_with_confidence(images)[0]
 
-    def segment_with_confidence(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def segment_with_confidence(self, images: np.ndarray, gsd_m: float | Sequence[float] | None = None
+                                ) -> tuple[np.ndarray, np.ndarray]:
         """N x H x W x 3 uint8 (or one H x W x 3 image) -> labels and confidences (uint8, the softmax
-        margin of the best class over the second, 0..255), of the same shape."""
+        margin of the best class over the second, 0..255), of the same shape.
+
+        gsd_m: the images' GSD in metres (one for all, or one per image); where given, images finer
+        than the context pass's GSD also get the context pass (perception.context_pass)."""
         single = images.ndim == 3
         if single:
             images = _check_image(images, 0)[None]
+        scales = self._context_scales(gsd_m, len(images))
         self._set_threads()
         x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device)
         self._settle_precision(x)
         with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
-            labels, confidence = self._labeller_for(x)(x)
-        labels, confidence = labels.cpu().numpy(), confidence.cpu().numpy()
+            if all(s is None for s in scales):
+                labels, confidence = self._labeller_for(x)(x)
+                labels, confidence = labels.cpu().numpy(), confidence.cpu().numpy()
+            else:
+                pairs = [self._with_context(images[i], s) for i, s in enumerate(scales)]
+                labels, confidence = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
         return (labels[0], confidence[0]) if single else (labels, confidence)
+
+    def probabilities(self, image: np.ndarray) -> torch.Tensor:
+        """One H x W x 3 uint8 image -> C x H x W float32 class probabilities (softmax), single pass:
+        what the context pass averages (perception.training.context_choice scores candidates with it)."""
+        x = torch.from_numpy(np.ascontiguousarray(_check_image(image, 0)[None])).to(self.device)
+        self._set_threads()
+        self._settle_precision(x)
+        with torch.inference_mode(), onednn_fusion(self.onednn_fusion):
+            return self._labeller_for(x, True)(x)[0].cpu()
+
+    def _context_scales(self, gsd_m: float | Sequence[float] | None, n: int) -> list[float | None]:
+        """Per image, the context pass's shrink factor, or None where it gets none."""
+        if self.context is None or gsd_m is None:
+            return [None] * n
+        gsds = [float(gsd_m)] * n if np.isscalar(gsd_m) else [float(g) for g in gsd_m]  # type: ignore[union-attr]
+        if len(gsds) != n:
+            raise ValueError(f"gsd_m: expected one GSD or {n} (one per image), got {len(gsds)}")
+        return [self.context.scale(g) for g in gsds]
+
+    def _with_context(self, image: np.ndarray, scale: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """One H x W x 3 image's labels and confidences: single pass where scale is None, else its
+        full pass and its context pass (shrunk by `scale`) averaged."""
+        x = torch.from_numpy(np.ascontiguousarray(image[None])).to(self.device)
+        if scale is None:
+            labels, confidence = self._labeller_for(x)(x)
+            return labels[0].cpu().numpy(), confidence[0].cpu().numpy()
+        xs = torch.from_numpy(shrink(image, scale)[None]).to(self.device)
+        assert self.context is not None
+        return fuse(self._labeller_for(x, True)(x)[0], self._labeller_for(xs, True)(xs)[0], self.context.weight)
 
     def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
         """Segment a batch.
@@ -428,8 +504,10 @@ class Segmenter:
 
     __call__ = segment
 
-    def warmup(self, height: int = 360, width: int = 480, batch: int = 1) -> float:
-        """Trace and optimise for one input shape ahead of time (seconds taken).
+    def warmup(self, height: int = 360, width: int = 480, batch: int = 1,
+               gsds_m: Sequence[float] = ()) -> float:
+        """Trace and optimise for one input shape ahead of time (seconds taken); with `gsds_m`, also
+        the context pass's graphs of images at those GSDs.
 
         The first call per shape traces and freezes the network (a few seconds on a busy 2-core
         machine); a mission calls this before take-off so no image pays for it.
@@ -437,4 +515,7 @@ class Segmenter:
         t0 = time.perf_counter()
         img = np.zeros((batch, height, width, 3), np.uint8)
         self.segment_array(img)  # a new graph runs twice: the profiling executor optimises on the second run
+        for gsd in gsds_m:
+            if self._context_scales(gsd, 1)[0] is not None:
+                self.segment_with_confidence(img[0], gsd_m=gsd)
         return time.perf_counter() - t0

@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 
+from perception.context_pass import from_metadata as context_from_metadata
 from perception.erfnet import NUM_CLASSES, ERFNet, count_parameters
 from sim.core.field import CIR_BANDS, RGB_BANDS
 from sim.core.io import atomic_path, read_json_object, to_json
@@ -127,6 +128,7 @@ def load_metadata(path: str | Path) -> dict[str, Any]:
     meta["input_normalisation"] = validate_normalisation(meta.get("input_normalisation"), str(mpath))
     validate_bands(meta.get("bands"), str(mpath))
     meta["num_classes"] = validate_num_classes(meta.get("num_classes"), str(mpath))
+    context_from_metadata(meta, str(mpath))  # a malformed context pass fails here, naming the file
     return meta
 
 
