@@ -59,16 +59,20 @@ class ScoreAccumulator:
 
 
 def score_samples(
-    segment: Callable[[list[np.ndarray]], list[np.ndarray]],
+    segment: Callable[..., list[np.ndarray]],
     samples: Iterable[tuple[str, float, np.ndarray, np.ndarray]],
     batch: int = 4,
+    gsd_aware: bool = False,
 ) -> dict:
-    """Scores per field and GSD bin of (field name, gsd_m, rgb, labels) samples (ScoreAccumulator.result)."""
+    """Scores per field and GSD bin of (field name, gsd_m, rgb, labels) samples (ScoreAccumulator.result).
+
+    segment(images) -> labels, or with `gsd_aware` segment(images, gsds_m) (a context pass needs them)."""
     acc = ScoreAccumulator()
     pending: list[tuple[str, float, np.ndarray, np.ndarray]] = []
 
     def flush() -> None:
-        preds = segment([s[2] for s in pending])
+        images = [s[2] for s in pending]
+        preds = segment(images, [s[1] for s in pending]) if gsd_aware else segment(images)
         for (name, gsd, _, labels), pred in zip(pending, preds):
             acc.add(name, gsd, labels, pred)
         pending.clear()

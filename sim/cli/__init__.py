@@ -28,4 +28,5 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sim.cli.train_net", "train ERFNet on rendered pairs (fresh, further from earlier weights, or resumed)"),
     "calibrate": ("sim.cli.calibrate", "per-class logit offsets fitted on a calibration field, folded into the weights"),
     "evaluate": ("sim.cli.evaluate_net", "mIoU per GSD bin of a set of weights on held-out fields"),
+    "context-pass": ("sim.cli.context_pass", "choose the network's context pass on validation renders, record it with the weights"),
 }

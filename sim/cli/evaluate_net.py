@@ -27,17 +27,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--presets", default="classic,patchy", help="procedural presets of the held-out seed 201")
     p.add_argument("--fields", default=None,
                    help="comma-separated field folders to evaluate instead (e.g. the WeedMap test fields)")
+    p.add_argument("--context-pass", default="weights", choices=("weights", "off"),
+                   help="the weights' context pass (perception.context_pass) as their metadata records it, or off")
     args = p.parse_args(argv)
     if args.per_bin < 1:
         p.error("--per-bin must be >= 1")
     t0 = time.perf_counter()
-    seg = Segmenter(args.weights, precision=args.precision)
+    seg = Segmenter(args.weights, precision=args.precision, context_pass=args.context_pass)
     fields = [Path(f) for f in args.fields.split(",")] if args.fields else None
     presets = tuple(s.strip() for s in args.presets.split(",") if s.strip())
-    scores = score_samples(seg.segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
-                                                       presets, fields))
+    def segment(images, gsds):
+        return [seg.segment_with_confidence(img, gsd_m=g)[0] for img, g in zip(images, gsds)]
+
+    scores = score_samples(segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
+                                                   presets, fields), gsd_aware=True)
     print(format_table(scores), file=sys.stderr)
     result = {"weights": str(args.weights), "precision": seg.precision, "per_bin": args.per_bin,
+              "context_pass": seg.context.describe() if seg.context else "off",
               "scores": scores, "eval_s": round(time.perf_counter() - t0, 1)}
     print(json.dumps(nan_to_none(result)))
     return 0
