@@ -180,16 +180,19 @@ class ReplayCache:
     @staticmethod
     def key(config: MissionConfig, grid_shape: tuple[int, int]) -> str:
         """What the cache depends on: everything that changes a capture, a leg or the map."""
-        from perception.weights import weights_for_bands
+        from perception.context_pass import METADATA_KEY
+        from perception.weights import load_metadata, weights_for_bands
         from sim.core.io import file_digest
         from sim.world.field_io import resolve_field
 
         field_ = resolve_field(config.field_spec, cache_dir=config.cache_dir)
         weights = config.weights if config.weights is not None else weights_for_bands(field_.bands)
         relevant = {k: v for k, v in config.to_dict().items() if k in (
-            "gsd_levels_cm", "camera", "vehicle", "compute_time_s", "renderer", "map_cell_m", "precision", "seed")}
+            "gsd_levels_cm", "camera", "vehicle", "compute_time_s", "renderer", "map_cell_m", "precision", "seed",
+            "context_pass")}
+        context = load_metadata(weights).get(METADATA_KEY) if config.context_pass == "weights" else None
         return content_key({"version": CACHE_VERSION, "field": field_.digest, "labels": field_.labels.shape,
-                            "weights": file_digest(weights), "grid": list(grid_shape), **relevant})
+                            "weights": file_digest(weights), "context": context, "grid": list(grid_shape), **relevant})
 
     @classmethod
     def load_or_build(cls, config: MissionConfig, grid_shape: tuple[int, int], workers: int = 1,

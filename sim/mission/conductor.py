@@ -238,6 +238,7 @@ class Mission:
             first_waypoint_s=ep.first_waypoint_s, decisions=ep.decisions,
             precision=loaded.segmenter.precision, precision_reason=loaded.segmenter.precision_reason,
             device=loaded.segmenter.device,
+            context_pass=loaded.segmenter.context.describe() if loaded.segmenter.context is not None else "off",
         )
 
     def close(self) -> None:
@@ -264,11 +265,12 @@ class Mission:
         with startup("start-up: network"):
             try:
                 segmenter = Segmenter(self._weights_for(field, init_field), precision=cfg.precision,
-                                      forced_by="--precision", device=cfg.device, cache_dir=cfg.cache_dir)
+                                      forced_by="--precision", device=cfg.device, cache_dir=cfg.cache_dir,
+                                      context_pass=cfg.context_pass)
             except DeviceUnavailable as exc:
                 raise ConfigError("device", str(exc)) from None
         if cfg.adaptive:
-            for check in levels_that_do_not_pay(segmenter.metadata, cfg.levels.gsd_cm):
+            for check in levels_that_do_not_pay(segmenter.metadata, cfg.levels.gsd_cm, segmenter.context is not None):
                 self.log(f"warning: the network's validation curve does not rise at {check.describe()}; "
                          "a descent to that level is not expected to pay")
         self.stage = "during the offline initialisation"
@@ -281,7 +283,8 @@ class Mission:
                     init_field, cfg.levels, segmenter, cfg.renderer, cfg.cache_dir)[0]
                 fusion = bayes_fusion(data)
         with startup("start-up: warm-up"):
-            segmenter.warmup(cfg.camera_model.image_height_px, cfg.camera_model.image_width_px)  # not charged to the mission
+            segmenter.warmup(cfg.camera_model.image_height_px, cfg.camera_model.image_width_px,  # not charged to the mission
+                             gsds_m=[g / 100.0 for g in cfg.levels.gsd_cm])
         self._loaded = _Loaded(field, init_field, segmenter, initialisation, fusion, startup)
         return self._loaded
 
@@ -406,7 +409,7 @@ class Mission:
         if capture.bands != segmenter.bands:
             raise ValueError(f"capture bands {capture.bands} differ from the network's {segmenter.bands}")
         with ep.clock("segmentation"), Compute(segmenter.max_threads) as compute:
-            prediction, confidence = segmenter.segment_with_confidence(capture.rgb)
+            prediction, confidence = segmenter.segment_with_confidence(capture.rgb, gsd_m=capture.gsd_m)
         with ep.clock("flight"):
             ep.flight.hover(self._latency(compute.network_s), "segmentation")
         return prediction, confidence, compute

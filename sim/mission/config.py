@@ -43,6 +43,7 @@ MAX_WIND_MPS = 30.0
 SENSOR_NOISE = ("none", "rtk")
 RENDERERS = ("auto", "egl", "tiny")
 PRECISIONS = ("auto", "fp32", "bf16")
+CONTEXT_PASSES = ("weights", "off")  # perception.inference.CONTEXT_PASS_SETTINGS
 DEVICES = ("auto", "cpu", "cuda")
 FUSIONS = ("finest", "bayes")
 MAX_PLAN_WAYPOINTS = 100_000
@@ -399,6 +400,10 @@ class MissionConfig:
                              help="network precision: auto (the faster of fp32 and bf16 with the same labels, "
                                   "measured once per machine and cached; $UAVSIM_PRECISION sets it where this "
                                   "flag is auto), fp32 or bf16")
+    context_pass: str = setting("weights", check=_choice(*CONTEXT_PASSES), example="off",
+                                help="the network's context pass (images finer than a coarser GSD also segmented "
+                                     "shrunk to it, the two averaged): weights (as the weights' metadata records; "
+                                     "the shipped CIR weights run one below 2.5 cm/px, the RGB weights none) or off")
     device: str = setting("auto", check=_choice(*DEVICES), example="cpu",
                           help="where the network runs: auto (a CUDA GPU where torch sees one, else the CPU), "
                                "cpu or cuda (an error without a GPU)")

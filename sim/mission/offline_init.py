@@ -34,7 +34,7 @@ from sim.core.camera import CameraModel
 from sim.core.classes import IGNORE
 from sim.core.field import Field
 from sim.core.geometry import Rect
-from sim.core.io import array_digest, atomic_path, content_key, file_digest
+from sim.core.io import array_digest, atomic_path, content_key
 from sim.core.io import cache_dir as core_cache_dir
 from sim.core.pose import Pose
 from sim.core.resources import assets_dir
@@ -86,7 +86,7 @@ class RegionObserver:
         rect = self.region_of(waypoints[0])
         captures = [self.world.capture(self.camera, w) for w in waypoints]
         # one image at a time: the network is traced for batch 1 already, other batch sizes would each trace again
-        labelled = [self.segmenter.segment_with_confidence(c.rgb) for c in captures]
+        labelled = [self.segmenter.segment_with_confidence(c.rgb, gsd_m=c.gsd_m) for c in captures]
         self.images += len(captures)
         obs = observe_region(captures, [p for p, _ in labelled], self.world.field, rect, confidences=[c for _, c in labelled])
         return Seen(obs.summary, obs.miou, tuple(int(v) for v in obs.confusion.ravel()))
@@ -100,7 +100,7 @@ def shipped_name(field: Field, key: str) -> str:
 
 def init_key(field: Field, segmenter: Segmenter, levels: AltitudeLevels, world: World) -> tuple[str, str]:
     """(weights id, cache key) of the initialisation of `field` seen through `world`."""
-    weights_id = file_digest(segmenter.weights_path) if segmenter.weights_path else "in-memory"
+    weights_id = segmenter.identity
     return weights_id, cache_key(field, weights_id, levels.camera, levels, world.render_id)
 
 
@@ -129,7 +129,7 @@ def initialisation_data(
                         cache_file.unlink()  # stale or corrupt cache entry: recompute
         observer = RegionObserver(world, segmenter, camera, [footprint_rect(camera, w) for w in plan])
         data = initialise(levels, plan, observer, field.rect, field.data_mask,
-                          meta={"init_field": field.name, "weights_sha256": weights_id, "images": 0},
+                          meta={"init_field": field.name, "network": weights_id, "images": 0},
                           progress=progress)
         data.meta["images"] = observer.images
     with atomic_path(cache_file) as tmp:

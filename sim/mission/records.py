@@ -74,6 +74,7 @@ class MissionResult:
     precision: str = ""  # the network's precision (perception.inference)
     precision_reason: str = ""  # why that precision (perception.precision: measured, cached or forced)
     device: str = ""  # where the network ran: cpu or cuda
+    context_pass: str = "off"  # the network's context pass (perception.context_pass), described
 
 
 class StageClock:

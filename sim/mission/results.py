@@ -104,6 +104,7 @@ class MissionSummary:
     precision_reason: str = ""  # why `precision`: measured (with the times), cached, or forced (older results lack it)
     device: str = ""  # where the network ran: cpu or cuda (older results lack it)
     sweep_direction_deg: float = 0.0  # the coverage lanes' direction flown (degrees from east; 'auto' resolved)
+    context_pass: str = "off"  # the network's context pass as run (older results lack it)
 
     @property
     def completed(self) -> bool:
@@ -133,7 +134,7 @@ class MissionSummary:
             wall_s=result.wall_s, wall_per_stage_s=result.stage_wall_s, first_waypoint_s=result.first_waypoint_s,
             machine=f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
             config=cfg.to_dict(), precision_reason=result.precision_reason, device=result.device,
-            sweep_direction_deg=cfg.sweep_direction_deg(result.field),
+            sweep_direction_deg=cfg.sweep_direction_deg(result.field), context_pass=result.context_pass,
             per_image=[{**image_row(r), **({"decision": result.decisions[r.index]} if r.index in result.decisions else {})}
                        for r in result.images],
         )
