@@ -11,6 +11,9 @@
   several times in shuffled order, as a mission meets them.
 - segment_ms_loaded: the same set's median while one busy sibling process (a CPU-bound loop)
   runs beside it; segment_ms_loaded_ratio is that over the quiet median.
+- segment_context_ms: {GSD level: median ms} of one image through the CIR weights with their
+  context pass (perception.context_pass) at each level, beside segment_context_ms_single, the
+  same weights single-pass (the levels at and above the context GSD get no pass).
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ import torch
 
 from perception.erfnet import ERFNet
 from perception.inference import Segmenter, precision_candidates
-from perception.weights import DEFAULT_WEIGHTS
+from perception.weights import CIR_WEIGHTS, DEFAULT_WEIGHTS
 from sim.core.camera import CameraModel
 from sim.core.pose import Pose
 
@@ -63,6 +66,22 @@ def varied_images(field_spec: str = "synthetic:0", per_gsd: int = 4) -> list[np.
     half = images[len(images) // 2].copy()
     half[:, half.shape[1] // 2:] = 0
     return images + [black, half]
+
+
+def context_pass_ms(image: np.ndarray, repeats: int, device: str = "auto") -> dict:
+    """Median ms of one image per GSD level with the CIR weights' context pass, and single-pass."""
+    seg = Segmenter(CIR_WEIGHTS, precision="auto", device=device)
+    seg.warmup(*image.shape[:2], gsds_m=[g / 100.0 for g in GSDS_CM])
+    out: dict = {"segment_context_pass": seg.context.describe() if seg.context else "off", "segment_context_ms": {}}
+    for g in GSDS_CM:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            seg.segment_with_confidence(image, gsd_m=g / 100.0)
+            times.append((time.perf_counter() - t0) * 1000.0)
+        out["segment_context_ms"][f"{g:g}"] = round(statistics.median(times), 2)
+    out["segment_context_ms_single"] = round(median_segment_ms(seg, image, repeats), 2)
+    return out
 
 
 def time_images(seg: Segmenter, images: list[np.ndarray], rounds: int) -> list[float]:
@@ -117,4 +136,6 @@ def bench_segment(weights: str | Path | None = None, repeats: int = 15, rounds: 
     for precision in precision_candidates(fast.device):
         other = Segmenter(precision=precision, device=device, **kwargs)
         result[f"segment_ms_{precision}"] = round(median_segment_ms(other, image, repeats), 2)
+    if CIR_WEIGHTS.is_file():
+        result.update(context_pass_ms(image, repeats, device))
     return result
