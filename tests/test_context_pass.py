@@ -186,3 +186,13 @@ def test_the_shipped_cir_weights_carry_a_context_pass_chosen_on_their_validation
     assert meta["context_pass"]["score"] > meta["context_pass"]["single_pass_score"]
     rgb = json.loads(asset_path("erfnet_weights.json").read_text())
     assert from_metadata(rgb, "rgb") is None
+
+
+def test_warmup_builds_the_context_graphs_so_a_capture_a_little_off_its_level_traces_nothing():
+    seg = _segmenter(CTX)
+    seg.warmup(48, 64, gsds_m=[0.01, 0.015, 0.03])
+    built = set(seg._labellers)
+    assert (1, 16, 24, seg.threads, "p") in built and (1, 32, 40, seg.threads, "p") in built  # 1 and 1.5 cm/px
+    img = np.random.default_rng(3).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    seg.segment_with_confidence(img, gsd_m=0.0101)  # flown 1 % high
+    assert set(seg._labellers) == built
