@@ -36,3 +36,11 @@ def test_oracle_refuses_bad_descent_times():
         oracle_curve(_init(), [0.0], start_time_s=100.0)
     with pytest.raises(ValueError, match="descent_times_s"):
         oracle_curve(_init(), [1.0, 2.0], start_time_s=100.0)
+
+
+def test_the_oracle_command_takes_its_field_from_the_positional_argument(capsys):
+    from sim.cli.oracle import main
+
+    # FIELD is also a mission setting's name: the command once passed it to MissionConfig twice (TypeError)
+    assert main(["/no/such/field", "--steps", "1"]) == 2
+    assert "/no/such/field" in capsys.readouterr().err

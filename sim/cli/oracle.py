@@ -23,8 +23,9 @@ def main(argv: list[str] | None = None) -> int:
     from sim.world.field_io import resolve_field_ref
 
     try:
-        overrides = {"compute_time_s": 0.1, **mission_overrides(args)}
-        report = oracle_report(MissionConfig(field=resolve_field_ref(args.field), **overrides))
+        # the positional FIELD is also a MissionConfig setting's name, so mission_overrides picks it up as given
+        overrides = {"compute_time_s": 0.1, **mission_overrides(args), "field": resolve_field_ref(args.field)}
+        report = oracle_report(MissionConfig(**overrides))
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
