@@ -1,14 +1,16 @@
 """Does a closer look see more? Per-GSD scores and label flips of the same ground at several GSDs.
 
     python -m sim gsd-diagnosis FIELD [FIELD ...] --out DIR [--gsds 1,1.5,2,2.5,3] [--positions 20]
-                                [--weights FILE ...] [--gsd-calibration off|on|compare] [--seed 0]
+                                [--weights FILE ...] [--gsd-calibration off|on|compare]
+                                [--context-pass weights|off] [--seed 0]
 
 FIELD is a field spec (a reference field name such as weedmap-003, a folder, synthetic:SEED).
 Each field is segmented with the shipped weights for its bands unless a --weights file with the
 same bands is given. Writes DIR/diagnosis.json (everything), DIR/diagnosis.md (the tables) and
 DIR/flips-<field>.png (examples of the largest flip directions). The method is described in
 perception.training.diagnose. --gsd-calibration compare scores each field twice, without and
-with the weights' per-GSD-bin offsets (python -m sim calibrate --per-gsd-bin).
+with the weights' per-GSD-bin offsets (python -m sim calibrate --per-gsd-bin), both single-pass.
+--context-pass off segments without the weights' context pass (perception.context_pass).
 """
 from __future__ import annotations
 
@@ -78,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--positions", type=int, default=20, help="ground positions per field, each rendered at every GSD")
     p.add_argument("--weights", type=Path, action="append", default=[], help="weights for fields of their bands")
     p.add_argument("--gsd-calibration", choices=("off", "on", "compare"), default="off")
+    p.add_argument("--context-pass", choices=("weights", "off"), default="weights",
+                   help="the network's context pass as the weights record it (perception.context_pass), or off")
     p.add_argument("--min-labelled", type=float, default=0.5, help="least labelled share of every footprint")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"))
@@ -124,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     variants = {"off": [("base", False)], "on": [("gsd-calibrated", True)],
                 "compare": [("base", False), ("gsd-calibrated", True)]}[args.gsd_calibration]
+    # the per-GSD offsets were fitted single-pass, so a comparison with them is single-pass on both sides
+    context_setting = "off" if args.gsd_calibration != "off" else args.context_pass
     camera = CameraModel()
     results: dict = {}
     meta: dict = {"gsds_cm": [g * 100 for g in args.gsds], "positions": args.positions, "seed": args.seed,
@@ -135,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         name = Path(given).name if not given.startswith("synthetic") else given
         try:
             weights = by_bands.get(tuple(field.bands)) or weights_for_bands(tuple(field.bands))
-            segs = {v: GsdCalibratedSegmenter(Segmenter(weights, precision=args.precision)) if on
-                    else Segmenter(weights, precision=args.precision) for v, on in variants}
+            segs = {v: GsdCalibratedSegmenter(Segmenter(weights, precision=args.precision, context_pass="off")) if on
+                    else Segmenter(weights, precision=args.precision, context_pass=context_setting) for v, on in variants}
         except (FileNotFoundError, ValueError) as exc:
             print(f"gsd-diagnosis: {name}: {exc}", file=sys.stderr)
             return 2
@@ -147,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = {}
         for v, seg in segs.items():
             preds = predict_paired(lambda imgs, g, s=seg: s.segment(imgs, gsd_m=g) if isinstance(s, GsdCalibratedSegmenter)
-                                   else s.segment(imgs), shots)
+                                   else list(s.segment_with_confidence(np.stack(imgs), gsd_m=g)[0]), shots)
             res = diagnose(name, shots, preds)
             per_position = res.pop("_per_position")
             results[name][v] = res
@@ -156,7 +162,9 @@ def main(argv: list[str] | None = None) -> int:
                 rows = _examples(name, shots, preds, per_position[f"{coarse_g * 100:g}"], coarse_g, fine_g)
                 safe = re.sub(r"[^A-Za-z0-9._-]+", "_", name)
                 flip_figure(args.out / f"flips-{safe}.png", rows, tuple(field.bands))
-        meta["fields"][name] = {"spec": spec, "weights": str(weights), "bands": list(field.bands),
+        base = segs[variants[0][0]]
+        context = base.context.describe() if isinstance(base, Segmenter) and base.context else "off"
+        meta["fields"][name] = {"spec": spec, "weights": str(weights), "bands": list(field.bands), "context_pass": context,
                                 "wall_s": round(time.perf_counter() - t0, 1)}
         print(f"gsd-diagnosis: {name} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         del field, shots
