@@ -36,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     seg = Segmenter(args.weights, precision=args.precision, context_pass=args.context_pass)
     fields = [Path(f) for f in args.fields.split(",")] if args.fields else None
     presets = tuple(s.strip() for s in args.presets.split(",") if s.strip())
-    def segment(images, gsds):
+
+    def segment(images, gsds):  # one image at a time: each gets its own GSD's context pass
         return [seg.segment_with_confidence(img, gsd_m=g)[0] for img, g in zip(images, gsds)]
 
     scores = score_samples(segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
