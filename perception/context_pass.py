@@ -26,6 +26,8 @@ import numpy as np
 import torch
 
 METADATA_KEY = "context_pass"
+SETTINGS = ("weights", "off")
+"""What a caller asks for: the context pass the weights record (none where they record none), or none."""
 MAX_SHRINK = 0.95
 """Images less than 5 % finer than the context GSD get no context pass (it would see the same)."""
 
@@ -70,6 +72,15 @@ def from_metadata(meta: Mapping[str, Any], where: str) -> ContextPass | None:
         raise ValueError(f"{where}: {METADATA_KEY}: {exc}") from None
 
 
+def resolve(setting: str | ContextPass, meta: Mapping[str, Any], where: str) -> ContextPass | None:
+    """The context pass to run for a setting ("weights", "off" or a ContextPass) and weights metadata."""
+    if isinstance(setting, ContextPass):
+        return setting
+    if setting not in SETTINGS:
+        raise ValueError(f"context_pass: expected one of {', '.join(SETTINGS)} or a ContextPass, got {setting!r}")
+    return None if setting == "off" else from_metadata(meta, where)
+
+
 SIZE_STEP_PX = 8
 """Shrunk sizes are multiples of 8 px: the network needs no padding, and a capture whose GSD is a
 little off its level's (the flown altitude) keeps its level's shape, so no graph is traced in flight."""
@@ -88,14 +99,22 @@ def shrink(image: np.ndarray, scale: float) -> np.ndarray:
     return np.ascontiguousarray(cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA))
 
 
-def fuse(fine: torch.Tensor, context: torch.Tensor, weight: float) -> tuple[np.ndarray, np.ndarray]:
-    """Class probabilities C x H x W of the full pass and C x h x w of the shrunk pass -> uint8 labels
-    and confidences (softmax margin of the best class over the second, 0..255) of their average,
-    the shrunk pass upsampled bilinearly to H x W and given `weight`."""
+def margin_confidence(probabilities: torch.Tensor, dim: int) -> torch.Tensor:
+    """uint8 confidence of class probabilities along `dim`: the margin of the best class over the
+    second, 0..255 for 0..1 (the planner's uncertainty; the Segmenter's traced graph computes it too)."""
+    top2 = probabilities.topk(2, dim=dim).values
+    return ((top2.select(dim, 0) - top2.select(dim, 1)) * 255.0).round().to(torch.uint8)
+
+
+def average(fine: torch.Tensor, context: torch.Tensor, weight: float) -> torch.Tensor:
+    """Class probabilities C x H x W of the full pass and C x h x w of the shrunk pass -> their average,
+    C x H x W, the shrunk pass upsampled bilinearly to H x W and given `weight`."""
     up = torch.nn.functional.interpolate(context[None].float(), size=tuple(fine.shape[-2:]), mode="bilinear",
                                          align_corners=False)[0]
-    p = (1.0 - weight) * fine.float() + weight * up
-    top2 = p.topk(2, dim=0).values
-    labels = p.argmax(dim=0).to(torch.uint8)
-    confidence = ((top2[0] - top2[1]) * 255.0).round().clamp(0, 255).to(torch.uint8)
-    return labels.cpu().numpy(), confidence.cpu().numpy()
+    return (1.0 - weight) * fine.float() + weight * up
+
+
+def fuse(fine: torch.Tensor, context: torch.Tensor, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """uint8 labels and confidences (margin_confidence) of the two passes' average (`average`)."""
+    p = average(fine, context, weight)
+    return p.argmax(dim=0).to(torch.uint8).cpu().numpy(), margin_confidence(p, 0).cpu().numpy()

@@ -34,8 +34,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from perception import precision as _precision
-from perception.context_pass import ContextPass, fuse, shrink
-from perception.context_pass import from_metadata as context_from_metadata
+from perception.context_pass import ContextPass, fuse, margin_confidence, shrink
+from perception.context_pass import resolve as resolve_context_pass
 from perception.erfnet import ERFNet, pad_amounts
 from perception.weights import DEFAULT_NORMALISATION, DEFAULT_WEIGHTS, load_weights, validate_normalisation, weights_bands
 from sim.core.field import RGB_BANDS
@@ -44,7 +44,6 @@ from sim.core.threads import ThreadBudget
 
 PRECISIONS = _precision.PRECISIONS
 DEVICES = ("auto", "cpu", "cuda")
-CONTEXT_PASS_SETTINGS = ("weights", "off")
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 # Subnormal floats flushed to zero (FTZ/DAZ) for this process. Trained weights leave some
@@ -179,9 +178,7 @@ class _Labeller(nn.Module):
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # N x H x W x 3 uint8
         out = self.scores(images)
         labels = out.argmax(dim=1).to(torch.uint8)
-        top2 = out.float().softmax(dim=1).topk(2, dim=1).values
-        confidence = ((top2[:, 0] - top2[:, 1]) * 255.0).round().to(torch.uint8)
-        return labels, confidence
+        return labels, margin_confidence(out.float().softmax(dim=1), 1)
 
 
 class _Probabilities(_Labeller):
@@ -250,7 +247,7 @@ class Segmenter:
             norm = normalisation if normalisation is not None else DEFAULT_NORMALISATION
             self.bands = tuple(bands)
         self.normalisation = validate_normalisation(norm, "Segmenter normalisation")
-        self.context = self._context_pass(context_pass)
+        self.context = resolve_context_pass(context_pass, self.metadata, f"weights metadata of {self.weights_path}")
         if threads is not None and int(threads) < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
         self.device = resolve_device(device)
@@ -277,18 +274,6 @@ class Segmenter:
         choice = _precision.preselect(precision, self._candidates, forced_by)
         if choice is not None:
             self._apply(choice)
-
-    def _context_pass(self, setting: str | ContextPass) -> ContextPass | None:
-        """The context pass to run: the weights' own ("weights"; none where they record none), none
-        ("off"), or the one given."""
-        if isinstance(setting, ContextPass):
-            return setting
-        if setting not in CONTEXT_PASS_SETTINGS:
-            raise ValueError(f"context_pass: expected one of {', '.join(CONTEXT_PASS_SETTINGS)} or a ContextPass, "
-                             f"got {setting!r}")
-        if setting == "off":
-            return None
-        return context_from_metadata(self.metadata, f"weights metadata of {self.weights_path}")
 
     @property
     def identity(self) -> str:
@@ -422,9 +407,9 @@ class Segmenter:
             torch.set_num_threads(n)
             self.threads = n
 
-    def segment_array(self, images: np.ndarray) -> np.ndarray:
-        """N x H x W x 3 uint8 -> N x H x W uint8 labels."""
-        return self.segment_with_confidence(images)[0]
+    def segment_array(self, images: np.ndarray, gsd_m: float | Sequence[float] | None = None) -> np.ndarray:
+        """N x H x W x 3 uint8 -> N x H x W uint8 labels (gsd_m: as segment_with_confidence)."""
+        return self.segment_with_confidence(images, gsd_m)[0]
 
     def segment_with_confidence(self, images: np.ndarray, gsd_m: float | Sequence[float] | None = None
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -478,26 +463,32 @@ class Segmenter:
         assert self.context is not None
         return fuse(self._labeller_for(x, True)(x)[0], self._labeller_for(xs, True)(xs)[0], self.context.weight)
 
-    def segment(self, images: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray] | np.ndarray:
+    def segment(self, images: Sequence[np.ndarray] | np.ndarray,
+                gsd_m: float | Sequence[float] | None = None) -> list[np.ndarray] | np.ndarray:
         """Segment a batch.
 
         images: an N x H x W x 3 uint8 array (returns N x H x W uint8), a list of H x W x 3 uint8
         arrays of any sizes (returns a list of H x W uint8, same order), or a single H x W x 3
-        image (returns H x W uint8).
+        image (returns H x W uint8). gsd_m: the images' GSD, one for all or one per image (the
+        context pass needs it; see segment_with_confidence).
         """
         if isinstance(images, np.ndarray):
             if images.ndim == 3:
-                return self.segment_array(_check_image(images, 0)[None])[0]
+                return self.segment_array(_check_image(images, 0)[None], gsd_m)[0]
             if images.ndim != 4 or images.shape[3] != 3 or images.dtype != np.uint8:
                 raise ValueError(f"images: expected N x H x W x 3 uint8, got shape {images.shape} dtype {images.dtype}")
-            return self.segment_array(images)
+            return self.segment_array(images, gsd_m)
         imgs = [_check_image(img, i) for i, img in enumerate(images)]
+        gsds = None if gsd_m is None or np.isscalar(gsd_m) else list(gsd_m)  # type: ignore[arg-type]
+        if gsds is not None and len(gsds) != len(imgs):
+            raise ValueError(f"gsd_m: expected one GSD or {len(imgs)} (one per image), got {len(gsds)}")
         out: list[np.ndarray | None] = [None] * len(imgs)
         by_size: dict[tuple[int, int], list[int]] = {}
         for i, img in enumerate(imgs):
             by_size.setdefault(img.shape[:2], []).append(i)
         for idx in by_size.values():
-            labels = self.segment_array(np.stack([imgs[i] for i in idx]))
+            labels = self.segment_array(np.stack([imgs[i] for i in idx]),
+                                        gsd_m if gsds is None else [gsds[i] for i in idx])
             for j, i in enumerate(idx):
                 out[i] = labels[j]
         return out  # type: ignore[return-value]

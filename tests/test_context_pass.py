@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from perception.context_pass import SETTINGS as CONTEXT_PASS_SETTINGS
 from perception.context_pass import ContextPass, from_metadata, fuse, shrink, shrunk_size
 from perception.erfnet import ERFNet
-from perception.inference import CONTEXT_PASS_SETTINGS, Segmenter
+from perception.inference import Segmenter
 from perception.training.context_choice import Candidate, best, mission_score, score_candidates
 from perception.validation_curve import levels_that_do_not_pay, validation_curve
 from sim.core.resources import asset_path

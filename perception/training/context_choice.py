@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from perception.context_pass import ContextPass, fuse, shrink
+from perception.context_pass import ContextPass, average, shrink
 from perception.training.evaluate import ScoreAccumulator
 
 MISSION_BINS = ("1.0", "1.5", "2.0", "2.5", "3.0")
@@ -51,16 +51,17 @@ def score_candidates(probabilities, samples: Iterable[tuple[str, float, np.ndarr
     acc = {k: ScoreAccumulator() for k in keys}
     for name, gsd, rgb, labels in samples:
         full = probabilities(rgb)
-        acc[None].add(name, gsd, labels, full.argmax(dim=0).to(torch.uint8).numpy())
+        single = full.argmax(dim=0).to(torch.uint8).numpy()
+        acc[None].add(name, gsd, labels, single)
         shrunk: dict[float, torch.Tensor] = {}
         for c in contexts:
             scale = c.scale(gsd)
             if scale is None:
-                pred = full.argmax(dim=0).to(torch.uint8).numpy()
+                pred = single
             else:
                 if c.gsd_m not in shrunk:
                     shrunk[c.gsd_m] = probabilities(shrink(rgb, scale))
-                pred = fuse(full, shrunk[c.gsd_m], c.weight)[0]
+                pred = average(full, shrunk[c.gsd_m], c.weight).argmax(dim=0).to(torch.uint8).numpy()
             acc[c].add(name, gsd, labels, pred)
     out = []
     for k in keys:

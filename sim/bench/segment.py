@@ -36,13 +36,13 @@ GSDS_CM = (1.0, 1.5, 2.0, 2.5, 3.0)
 BUSY_LOOP = "while True: pass"
 
 
-def median_segment_ms(seg: Segmenter, image: np.ndarray, repeats: int) -> float:
-    seg.segment(image)  # trace + warm-up
-    seg.segment(image)
+def median_segment_ms(seg: Segmenter, image: np.ndarray, repeats: int, gsd_m: float | None = None) -> float:
+    seg.segment(image, gsd_m)  # trace + warm-up
+    seg.segment(image, gsd_m)
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        seg.segment(image)
+        seg.segment(image, gsd_m)
         times.append((time.perf_counter() - t0) * 1000.0)
     return statistics.median(times)
 
@@ -71,17 +71,9 @@ def varied_images(field_spec: str = "synthetic:0", per_gsd: int = 4) -> list[np.
 def context_pass_ms(image: np.ndarray, repeats: int, device: str = "auto") -> dict:
     """Median ms of one image per GSD level with the CIR weights' context pass, and single-pass."""
     seg = Segmenter(CIR_WEIGHTS, precision="auto", device=device)
-    seg.warmup(*image.shape[:2], gsds_m=[g / 100.0 for g in GSDS_CM])
-    out: dict = {"segment_context_pass": seg.context.describe() if seg.context else "off", "segment_context_ms": {}}
-    for g in GSDS_CM:
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            seg.segment_with_confidence(image, gsd_m=g / 100.0)
-            times.append((time.perf_counter() - t0) * 1000.0)
-        out["segment_context_ms"][f"{g:g}"] = round(statistics.median(times), 2)
-    out["segment_context_ms_single"] = round(median_segment_ms(seg, image, repeats), 2)
-    return out
+    return {"segment_context_pass": seg.context.describe() if seg.context else "off",
+            "segment_context_ms": {f"{g:g}": round(median_segment_ms(seg, image, repeats, g / 100.0), 2) for g in GSDS_CM},
+            "segment_context_ms_single": round(median_segment_ms(seg, image, repeats), 2)}
 
 
 def time_images(seg: Segmenter, images: list[np.ndarray], rounds: int) -> list[float]:

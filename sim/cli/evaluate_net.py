@@ -37,10 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     fields = [Path(f) for f in args.fields.split(",")] if args.fields else None
     presets = tuple(s.strip() for s in args.presets.split(",") if s.strip())
 
-    def segment(images, gsds):  # one image at a time: each gets its own GSD's context pass
-        return [seg.segment_with_confidence(img, gsd_m=g)[0] for img, g in zip(images, gsds)]
-
-    scores = score_samples(segment, render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
+    scores = score_samples(lambda images, gsds: seg.segment(images, gsd_m=gsds), render_heldout(args.per_bin, args.seed, not args.no_real, args.renderer,
                                                    presets, fields), gsd_aware=True)
     print(format_table(scores), file=sys.stderr)
     result = {"weights": str(args.weights), "precision": seg.precision, "per_bin": args.per_bin,

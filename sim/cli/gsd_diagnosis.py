@@ -152,8 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             shots = render_paired(world, field, field.rect, camera, poses, args.gsds)
         results[name] = {}
         for v, seg in segs.items():
-            preds = predict_paired(lambda imgs, g, s=seg: s.segment(imgs, gsd_m=g) if isinstance(s, GsdCalibratedSegmenter)
-                                   else list(s.segment_with_confidence(np.stack(imgs), gsd_m=g)[0]), shots)
+            preds = predict_paired(lambda imgs, g, s=seg: s.segment(imgs, gsd_m=g), shots)
             res = diagnose(name, shots, preds)
             per_position = res.pop("_per_position")
             results[name][v] = res

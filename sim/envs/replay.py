@@ -180,7 +180,7 @@ class ReplayCache:
     @staticmethod
     def key(config: MissionConfig, grid_shape: tuple[int, int]) -> str:
         """What the cache depends on: everything that changes a capture, a leg or the map."""
-        from perception.context_pass import METADATA_KEY
+        from perception.context_pass import resolve as resolve_context_pass
         from perception.weights import load_metadata, weights_for_bands
         from sim.core.io import file_digest
         from sim.world.field_io import resolve_field
@@ -188,11 +188,11 @@ class ReplayCache:
         field_ = resolve_field(config.field_spec, cache_dir=config.cache_dir)
         weights = config.weights if config.weights is not None else weights_for_bands(field_.bands)
         relevant = {k: v for k, v in config.to_dict().items() if k in (
-            "gsd_levels_cm", "camera", "vehicle", "compute_time_s", "renderer", "map_cell_m", "precision", "seed",
-            "context_pass")}
-        context = load_metadata(weights).get(METADATA_KEY) if config.context_pass == "weights" else None
+            "gsd_levels_cm", "camera", "vehicle", "compute_time_s", "renderer", "map_cell_m", "precision", "seed")}
+        context = resolve_context_pass(config.context_pass, load_metadata(weights), str(weights))  # as the Segmenter will
         return content_key({"version": CACHE_VERSION, "field": field_.digest, "labels": field_.labels.shape,
-                            "weights": file_digest(weights), "context": context, "grid": list(grid_shape), **relevant})
+                            "weights": file_digest(weights), "context": context.to_record() if context else None,
+                            "grid": list(grid_shape), **relevant})
 
     @classmethod
     def load_or_build(cls, config: MissionConfig, grid_shape: tuple[int, int], workers: int = 1,
